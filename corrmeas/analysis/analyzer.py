@@ -57,6 +57,7 @@ from corrmeas.analysis.findings import (
     SpectralPeak,
     WheelContext,
     WheelEvidence,
+    attribute_wheel_harmonics,
     classify_corrugation,
     detect_dips,
     dip_findings,
@@ -364,6 +365,7 @@ class Analyzer:
         if self.circumference_m is not None:
             evidence = WheelEvidence(np.array(self._wheel_starts, dtype=np.intp), self._wheel_speed)
             findings += wheel_findings(ctx, evidence, flat, grid, plan.sec, s)
+        findings = attribute_wheel_harmonics(findings, self.circumference_m, s)
         findings.sort(key=lambda f: (f.start_m, f.end_m, f.kind))
         return AnalysisResult(self._concat(traces), tuple(sections), tuple(findings), lines)
 

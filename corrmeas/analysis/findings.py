@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -651,6 +651,24 @@ def classify_corrugation(
     return findings
 
 
+def _envelope_cv(amp: FloatArray) -> float:
+    """Robust coefficient of variation of a patch's amplitude about its linear trend.
+
+    A corrugation (a sine, possibly growing along the patch) has a steady
+    amplitude; a narrow band of random roughness has a Rayleigh-like one. Fewer
+    than 5 points: 0 (too short to tell; the other tests decide).
+    """
+    if amp.size < 5:
+        return 0.0
+    t = np.arange(amp.size, dtype=np.float64)
+    resid = amp - np.polyval(np.polyfit(t, amp, 1), t)
+    # robust (MAD) spread: a squat or weld inside the patch lifts the amplitude over
+    # a few wavelengths only and must not make the patch look random
+    spread = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
+    centre = float(np.median(amp))
+    return spread / centre if centre > 0 else math.inf
+
+
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     """(start, stop) of the runs of True."""
     if not mask.any():
@@ -727,6 +745,8 @@ def _patch_findings(
             inner = ok & (xs >= x_a) & (xs <= x_b)
         if not inner.any():
             continue
+        if _envelope_cv(amp[inner & ok_a]) > settings.envelope_cv_max:
+            continue  # not persistent: a random-roughness peak, not corrugation
         ptp_m = float(np.median(ptp[inner]))
         rms_m = float(np.median(rms[inner]))
         c_a, c_b = grid.chainage(first + f0 * step), grid.chainage(first + f1 * step)
@@ -1256,3 +1276,32 @@ def wheel_findings(
             count=len(flat_dips),
         )
     ]
+
+
+def attribute_wheel_harmonics(
+    findings: Sequence[Finding], circumference_m: float | None, settings: AnalysisSettings
+) -> list[Finding]:
+    """Move corrugation patches at a low wheel harmonic ``C/n`` into the wheel finding.
+
+    Only when the run has a wheel finding (the wheel is known to be out of round):
+    a weaker harmonic of it can stand out of the roughness over a short stretch and
+    pass every corrugation test there. See ``AnalysisSettings.wheel_patch_max_order``.
+    """
+    wheel = [i for i, f in enumerate(findings) if f.kind == "wheel"]
+    if not wheel or circumference_m is None:
+        return list(findings)
+    out: list[Finding] = []
+    extra: set[int] = set()
+    for f in findings:
+        lam = f.dominant_wavelength_m
+        if f.kind == "corrugation" and lam is not None and lam > 0:
+            n = round(circumference_m / lam)
+            if (1 <= n <= settings.wheel_patch_max_order
+                    and abs(lam * n / circumference_m - 1.0) < settings.wheel_period_tol_rel):
+                extra.add(n)
+                continue
+        out.append(f)
+    if extra:
+        k = next(i for i, f in enumerate(out) if f.kind == "wheel")
+        out[k] = replace(out[k], harmonics=tuple(sorted(set(out[k].harmonics) | extra)))
+    return out

@@ -70,6 +70,15 @@ class AnalysisSettings:
         of the patch median (0.5).
     min_patch_length_m : float
         Shorter patches are dropped (1 m).
+    envelope_cv_max : float
+        Persistence test of a patch: the coefficient of variation of its
+        narrow-band amplitude over the patch interior, after removing a linear
+        trend (so a corrugation that grows along the patch passes), must not exceed
+        this (0.2). A sine in noise gives 0.03–0.13; a narrow band of random
+        roughness has a Rayleigh-distributed amplitude (CV 0.52 before the 2 λ
+        averaging; 0.25–0.5 measured on ISO 3095-level roughness), so a spectral
+        peak of roughness that happens to persist over a few sections is not
+        reported as corrugation.
     narrow_halfwidth_rel, narrow_transition_rel : float
         The narrow (analytic) band-pass used to measure a patch at its own
         wavelength has −6 dB edges at ``k·(1 ± 0.3)`` and transitions ``0.2·k``
@@ -84,14 +93,18 @@ class AnalysisSettings:
         Least depth of an isolated dip (50 µm).
     dip_relative_factor : float
         A dip must also be deeper than this × the local equivalent peak-to-peak
-        ``2√2·RMS`` of the surrounding profile (2.0), so corrugation never
-        triggers it.
+        ``2√2·RMS`` of the surrounding profile (2.5), so neither corrugation nor
+        the random roughness of a rough rail triggers it (on ISO 3095 −3 dB
+        roughness the closing finds 50–75 µm "dips" that are only roughness; the
+        factor 2.5 with a 2 m window rejects all of them in logs/mainline-fast
+        and keeps its 140–320 µm welds).
     dip_closing_m : float
         Length of the flat structuring element that bridges dips for detection
         (2 m, longer than the longest weld).
     dip_reference_window_m, dip_reference_span_m : float
         The local RMS is the median, over ``span`` (10 m), of the moving RMS in
-        ``window`` (1 m) windows; the median ignores the dip itself.
+        ``window`` (2 m, the closing length: the RMS sees the wavelengths the
+        closing does) windows; the median ignores the dip itself.
     squat_max_length_m : float
         Dips shorter between their shoulders are squats (0.15 m); longer ones are
         welds or joints.
@@ -121,6 +134,13 @@ class AnalysisSettings:
         are periodic.
     wheel_min_dips : int
         Least number of periodic dips that make a wheel flat (5).
+    wheel_patch_max_order : int
+        When the run has a wheel finding, a corrugation patch at ``C/n`` (within
+        ``wheel_period_tol_rel``) for ``n`` up to this (6) is a weaker harmonic of
+        the same out-of-round wheel that stood out of the roughness only there: it
+        is added to the wheel finding's harmonics, not reported as corrugation.
+        Higher orders are not attributed: their tolerance bands would cover most
+        wavelengths (2·tol·n of the log-wavelength axis).
     block_m : float
         Internal processing block (100 m); every computation is done on these
         fixed blocks, so chunked and one-shot results are identical.
@@ -143,14 +163,15 @@ class AnalysisSettings:
     min_sections: int = 2
     envelope_threshold_rel: float = 0.5
     min_patch_length_m: float = 1.0
+    envelope_cv_max: float = 0.2
     narrow_halfwidth_rel: float = 0.3
     narrow_transition_rel: float = 0.2
     narrow_attenuation_db: float = 30.0
     severity_ptp_m: tuple[tuple[float, float], ...] = _grassie_severity()
     dip_min_depth_m: float = 50e-6
-    dip_relative_factor: float = 2.0
+    dip_relative_factor: float = 2.5
     dip_closing_m: float = 2.0
-    dip_reference_window_m: float = 1.0
+    dip_reference_window_m: float = 2.0
     dip_reference_span_m: float = 10.0
     squat_max_length_m: float = 0.15
     dip_max_length_m: float = 2.0
@@ -164,6 +185,7 @@ class AnalysisSettings:
     wheel_min_sections: int = 10
     wheel_period_tol_rel: float = 0.02
     wheel_min_dips: int = 5
+    wheel_patch_max_order: int = 6
     block_m: float = 100.0
 
     def __post_init__(self) -> None:
@@ -180,6 +202,7 @@ class AnalysisSettings:
             "wavelength_tolerance_rel",
             "envelope_threshold_rel",
             "min_patch_length_m",
+            "envelope_cv_max",
             "narrow_halfwidth_rel",
             "narrow_transition_rel",
             "narrow_attenuation_db",
@@ -206,7 +229,8 @@ class AnalysisSettings:
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ConfigError(f"AnalysisSettings.{name} must be in (0, 1], got {v!r}")
-        for name in ("zero_padding", "min_sections", "wheel_min_sections", "wheel_min_dips"):
+        for name in ("zero_padding", "min_sections", "wheel_min_sections", "wheel_min_dips",
+                     "wheel_patch_max_order"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"AnalysisSettings.{name} must be an integer >= 1, got {v!r}")
