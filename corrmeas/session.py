@@ -21,8 +21,10 @@ from corrmeas.analysis import Finding, Spectrogram
 from corrmeas.analysis.spectrum import SectionSpectrum
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
+from corrmeas.reporting.grinding import GrindingRow, merge_rows, rows_from_acceptance
 from corrmeas.sinks.profile import ProfileWriter
 from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
+from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, StreamingAcceptance
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,8 @@ class Outputs:
     rerun: RerunTarget | None = None
     report: Path | None = None
     profile: Path | None = None
+    criteria: AcceptanceCriteria = DEFAULT_CRITERIA  # for the grinding stretches
+    grinding_gap_m: float = 10.0
 
 
 @dataclass
@@ -102,7 +106,9 @@ class Session:
         self.rerun: RerunSink | None = None
         if outputs.rerun is not None:
             self.rerun = RerunSink(outputs.rerun, recording_name=Path(source).stem,
-                                   rails=[(c.index, c.rail) for c in cfg.channels])
+                                   rails=[(c.index, c.rail) for c in cfg.channels],
+                                   band_names=[b.name for b in
+                                               self.pipeline.settings.analysis.bands])
         self.profile: ProfileWriter | None = None
         if outputs.profile is not None:
             self.profile = ProfileWriter(outputs.profile, self.pipeline.settings.dx_m,
@@ -114,6 +120,11 @@ class Session:
         first_axle = min(c.axle for c in cfg.channels)
         self._spectrum_channels = {c.index for c in cfg.channels if c.axle == first_axle}
         self._sections: list[tuple[int, SectionSpectrum]] = []
+        self._acceptance = {c.index: StreamingAcceptance(outputs.criteria, rail=c.rail,
+                                                         channel=c.index)
+                            for c in cfg.channels}
+        self._grinding_rows: list[GrindingRow] = []
+        self.grinding: list[GrindingRow] = []
 
     def feed(self, frames: np.ndarray) -> PushResult:
         """Process one batch of raw frames."""
@@ -129,6 +140,9 @@ class Session:
         self.findings += res.findings
         self.sleeper_passing += res.sleeper_passing
         self._sections += [(ch, s) for ch, s in res.sections if s.valid]
+        for ch, trace in res.bands:
+            for result in self._acceptance[ch].push(trace):
+                self._grinding_rows += rows_from_acceptance(result)
         if self.rerun is None:
             return
         if res.geometry:
@@ -171,6 +185,10 @@ class Session:
     def close(self, *, damage: str | None = None) -> Summary:
         """End of input: finish processing, close sinks, write the report."""
         self._sink(self.pipeline.finish())
+        for acc in self._acceptance.values():
+            for result in acc.finish():
+                self._grinding_rows += rows_from_acceptance(result)
+        self.grinding = merge_rows(self._grinding_rows, self.outputs.grinding_gap_m)
         p = self.pipeline
         s = self.summary
         s.frames_in = p.decoder.frames_in
@@ -217,6 +235,13 @@ class Session:
                         [finding_text(ch, f) for ch, f in fnd],
                         ["ERROR" if f.severity == "high" else "WARN" if f.severity == "medium"
                          else "INFO" for _, f in fnd])
+        self.rerun.grinding([
+            (r.channel if r.channel is not None else -1, r.rail, r.start_m, r.end_m,
+             r.worst_value_m / r.limit_m,
+             f"grind {r.rail} (ch{r.channel}) {min(r.start_m, r.end_m):.0f}–"
+             f"{max(r.start_m, r.end_m):.0f} m: {r.metric} {r.worst_band} "
+             f"{r.worst_value_m * 1e6:.1f} µm > {r.limit_m * 1e6:.3g} µm")
+            for r in self.grinding])
         for c in self.cfg.channels:
             secs = [s for ch, s in self._sections if ch == c.index]
             if secs:
@@ -242,6 +267,7 @@ class Session:
                          sorted(self.findings, key=lambda cf: cf[1].start_m)],
             "summary": self.summary.as_dict(),
             "sleeper_passing": [finding_dict(ch, f) for ch, f in self.sleeper_passing],
+            "grinding": [grinding_dict(r) for r in self.grinding],
             "sample_rate_hz": fs,
         }
         path.write_text(json.dumps(report, indent=2, allow_nan=False, default=_jsonable) + "\n",
@@ -255,6 +281,17 @@ def finding_dict(channel: int, f: Finding) -> dict[str, Any]:
     d["harmonics"] = list(f.harmonics)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in d.items()}
+
+
+def grinding_dict(r: GrindingRow) -> dict[str, Any]:
+    """A grinding stretch as a report entry (m; µm in ``*_um``)."""
+    return {"rail": r.rail, "channel": r.channel, "start_m": r.start_m, "end_m": r.end_m,
+            "length_m": abs(r.end_m - r.start_m), "worst_band": r.worst_band,
+            "metric": r.metric, "worst_value_um": r.worst_value_m * 1e6,
+            "limit_um": r.limit_m * 1e6,
+            "over_limit_pct": None if r.over_limit_fraction is None
+            else r.over_limit_fraction * 100.0,
+            "criterion": "; ".join(r.criteria)}
 
 
 def finding_text(channel: int, f: Finding) -> str:

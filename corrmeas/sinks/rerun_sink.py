@@ -6,7 +6,12 @@ Entities (µm for display, labelled in the entity name; SI everywhere else):
   (the sample of largest magnitude per ``display_step_m``, so dips and peaks survive)
 - ``rail/<rail>/ch<n>/band/<band>/p2p_um`` and ``.../rms_um`` — band values
 - ``rail/<rail>/ch<n>/dominant_wavelength_mm`` — per analysis section
-- ``rail/<rail>/ch<n>/spectrum`` — the 1/3-octave spectrum (dB re 1 µm) per section
+- ``rail/<rail>/ch<n>/spectrum/level_db`` — the 1/3-octave spectrum (dB re 1 µm) per
+  section, and ``.../spectrum/iso3095_limit_db`` the ISO 3095 limit (static, red); the
+  bar abscissa is the band number m (centre wavelength 10^(−m/10) m: 0 = 1 m,
+  10 = 100 mm, 20 = 10 mm), so wavelength decreases to the right as in EN 15610
+- ``grinding/<rail>/ch<n>/<k>`` — the stretches to grind (the grinding list's rows) as
+  red bars along chainage at the height worst value / limit (> 1 fails)
 - ``rail/<rail>/ch<n>/spectrogram`` — wavelength × chainage levels (an image, at the end)
 - ``speed_kmh``; ``findings`` and ``irregularities`` — text log entries at their chainage
 - ``map/findings`` — findings as GPS points, where the run has GPS
@@ -59,7 +64,8 @@ class RerunSink:
     """Writes the run to a Rerun recording."""
 
     def __init__(self, target: RerunTarget, *, recording_name: str,
-                 rails: Sequence[tuple[int, str]], display_step_m: float = 1e-2,
+                 rails: Sequence[tuple[int, str]], band_names: Sequence[str] = (),
+                 display_step_m: float = 1e-2,
                  buffer_rows: int = 200_000, flush_interval_s: float | None = None) -> None:
         import rerun as rr
 
@@ -73,6 +79,11 @@ class RerunSink:
             self.rec.serve_grpc(grpc_port=target.port, server_memory_limit="25%")
         self.rec.send_recording_name(recording_name)
         self.rails = list(rails)
+        self.band_names = list(band_names)
+        self._limit_logged: set[int] = set()
+        self._spectrum_channels: set[int] = set()
+        self._has_map = False
+        self._has_grinding = False
         self.display_step_m = display_step_m
         # Series are buffered per entity and sent in large chunks (a viewer loads a few
         # big chunks much faster than many small ones); live sessions flush on a timer.
@@ -105,28 +116,39 @@ class RerunSink:
                                        contents=["$origin/geometry_um"],
                                        name=f"geometry {rail} rail (ch{ch}), µm", axis_x=axis)
                     for ch, rail in self.rails]
+        # entity filters take "/**" only at the end: the band series are listed one by one
         bands = [rrb.TimeSeriesView(origin=f"rail/{rail}/ch{ch}/band",
-                                    contents=["$origin/**/p2p_um"],
+                                    contents=[f"$origin/{b}/p2p_um" for b in self.band_names],
                                     name=f"band peak-to-peak {rail} (ch{ch}), µm", axis_x=axis)
                  for ch, rail in self.rails]
-        wavelength = rrb.TimeSeriesView(origin="rail",
-                                        contents=["$origin/**/dominant_wavelength_mm"],
-                                        name="dominant wavelength, mm", axis_x=axis)
+        wavelength = rrb.TimeSeriesView(
+            origin="/", contents=[f"/rail/{rail}/ch{ch}/dominant_wavelength_mm"
+                                  for ch, rail in self.rails],
+            name="dominant wavelength, mm", axis_x=axis)
         speed = rrb.TimeSeriesView(origin="/", contents=["/speed_kmh"], name="speed, km/h",
                                    axis_x=axis)
-        spectra = [rrb.BarChartView(origin=f"rail/{rail}/ch{ch}/spectrum",
-                                    name=f"1/3-octave spectrum {rail} (ch{ch}), dB re 1 µm")
-                   for ch, rail in self.rails]
+        lower = [wavelength, speed]
+        if self._has_grinding:
+            lower.append(rrb.TimeSeriesView(origin="/grinding", contents=["$origin/**"],
+                                            name="grind: worst value / limit", axis_x=axis))
+        spectra = [rrb.BarChartView(
+            origin=f"rail/{rail}/ch{ch}/spectrum",
+            name=f"1/3-octave {rail} (ch{ch}) at the cursor vs ISO 3095 (red), dB re 1 µm")
+            for ch, rail in self.rails if ch in self._spectrum_channels]
         spectrogram = [rrb.TensorView(origin=f"rail/{rail}/ch{ch}/spectrogram",
                                       name=f"wavelength × chainage {rail} (ch{ch})")
                        for ch, rail in self.rails]
-        logs = rrb.TextLogView(origin="/", contents=["/findings", "/irregularities"],
+        logs = rrb.TextLogView(origin="/",
+                               contents=["/findings", "/irregularities", "/grinding_list"],
                                name="findings and irregularities")
+        right: list[Any] = [logs, *spectra, *spectrogram]
+        if self._has_map:
+            right.append(rrb.MapView(origin="map", name="findings on the map (GPS)"))
         bp = rrb.Blueprint(
             rrb.Horizontal(
-                rrb.Vertical(*geometry, *bands, rrb.Horizontal(wavelength, speed),
+                rrb.Vertical(*geometry, *bands, rrb.Horizontal(*lower),
                              row_shares=[3] * len(geometry) + [2] * len(bands) + [2]),
-                rrb.Vertical(logs, *spectra, *spectrogram),
+                rrb.Vertical(*right),
                 column_shares=[3, 1],
             ),
             rrb.TimePanel(timeline=TIMELINE,
@@ -199,12 +221,41 @@ class RerunSink:
 
     def spectrum(self, ch: int, rail: str, chainage_m: float, levels_db: NDArray[np.float64],
                  wavelengths_m: NDArray[np.float64]) -> None:
-        """One section's 1/3-octave spectrum as a bar chart at its chainage."""
+        """One section's 1/3-octave spectrum as a bar chart at its chainage; the first
+        time for a channel also the ISO 3095 limit (static) beside it."""
+        from corrmeas.standards.iso3095 import iso3095_limit_db
+
         rr = self.rr
+        m = np.round(-10.0 * np.log10(np.asarray(wavelengths_m))).astype(np.int64)
+        if ch not in self._limit_logged:
+            self._limit_logged.add(ch)
+            self._spectrum_channels.add(ch)
+            lim = iso3095_limit_db(m)
+            ok = np.isfinite(lim)
+            self.rec.log(self._entity(ch, rail, "spectrum/iso3095_limit_db"),
+                         rr.BarChart(lim[ok], abscissa=m[ok].astype(np.float64),
+                                     color=[230, 60, 60], widths=0.4), static=True)
         self.rec.set_time(TIMELINE, sequence=round(chainage_m * 1000))
-        self.rec.log(self._entity(ch, rail, "spectrum"),
+        self.rec.log(self._entity(ch, rail, "spectrum/level_db"),
                      rr.BarChart(np.nan_to_num(levels_db, nan=-40.0),
-                                 abscissa=np.asarray(wavelengths_m) * 1000.0))
+                                 abscissa=m.astype(np.float64), color=[80, 160, 230],
+                                 widths=0.9))
+
+    def grinding(self, spans: Sequence[tuple[int, str, float, float, float, str]]) -> None:
+        """Stretches to grind: (channel, rail, start_m, end_m, worst/limit, label) each."""
+        rr = self.rr
+        for k, (ch, rail, a, b, ratio, label) in enumerate(spans):
+            entity = f"grinding/{rail}/ch{ch}/{k:03d}"
+            self.rec.log(entity, rr.SeriesLines(colors=[230, 60, 60], widths=4.0, names=label),
+                         static=True)
+            self.rec.send_columns(
+                entity, indexes=[rr.TimeColumn(TIMELINE, sequence=self._chainage_mm(
+                    np.array([min(a, b), max(a, b)])))],
+                columns=rr.Scalars.columns(scalars=np.array([ratio, ratio])))
+        if spans:
+            self._has_grinding = True
+            self.text("grinding_list", [s[2] for s in spans], [s[5] for s in spans],
+                      ["WARN"] * len(spans))
 
     def spectrogram(self, ch: int, rail: str, levels_db: NDArray[np.float64],
                     wavelengths_m: NDArray[np.float64]) -> None:
@@ -220,6 +271,7 @@ class RerunSink:
         if len(lat_lon) == 0:
             return
         self.rec.log("map/findings", self.rr.GeoPoints(lat_lon=lat_lon, radii=4.0), static=True)
+        self._has_map = True
 
     def close(self) -> None:
         """Flush and close the recording (the .rrd gets its footer)."""

@@ -528,3 +528,63 @@ def summarise(results: Sequence[AcceptanceResult]) -> list[dict[str, Any]]:
                     "fail": st.count("fail"), "pass": st.count("pass"),
                     "no_data": st.count("no-data")})
     return out
+
+
+def _take(trace: BandTrace, sel: NDArray[np.bool_]) -> BandTrace:
+    return BandTrace(trace.rail, trace.bands, trace.x_m[sel], trace.chainage_m[sel],
+                     trace.ptp_m[:, sel], trace.rms_m[:, sel], trace.valid[:, sel])
+
+
+class StreamingAcceptance:
+    """:func:`evaluate` stretch by stretch while a run's band trace streams in.
+
+    A stretch is judged as soon as the trace has left it (a point in another
+    stretch arrived), so memory holds one stretch of points. For a run that moves
+    steadily along the line the verdicts equal those of :func:`evaluate` on the
+    whole trace; a stretch entered twice (the vehicle reversed) is judged in parts.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from corrmeas.analysis import Profile
+    >>> x = np.arange(300_000) * 1e-3
+    >>> h = np.where((x > 120) & (x < 130), 10e-6 * np.sin(2 * np.pi * x / 0.02), 0.0)
+    >>> whole = band_traces(Profile.from_height(h))
+    >>> acc = StreamingAcceptance(rail=whole.rail, channel=None)
+    >>> parts = [acc.push(_take(whole, (whole.x_m >= a) & (whole.x_m < a + 37.0)))
+    ...          for a in np.arange(0.0, 300.0, 37.0)]
+    >>> out = [r for p in parts for r in p] + acc.finish()
+    >>> [(s.start_m, s.status) for r in out for s in r.stretches]
+    [(0.0, 'pass'), (100.0, 'fail'), (200.0, 'pass')]
+    """
+
+    def __init__(self, criteria: AcceptanceCriteria = DEFAULT_CRITERIA, *, rail: str,
+                 channel: int | None) -> None:
+        self.criteria = criteria
+        self.rail = rail
+        self.channel = channel
+        self._pending: BandTrace | None = None
+
+    def _stretch(self, chainage_m: FloatArray) -> NDArray[np.int64]:
+        c = self.criteria
+        return np.floor((chainage_m - c.stretch_origin_m) / c.stretch_m).astype(np.int64)
+
+    def push(self, trace: BandTrace) -> list[AcceptanceResult]:
+        """Add the next piece of the trace; the results of the stretches it completed."""
+        if not trace.n_points:
+            return []
+        parts = [trace] if self._pending is None else [self._pending, trace]
+        t = BandTrace.concatenate(parts, self.rail, trace.bands)
+        k = self._stretch(t.chainage_m)
+        done = k != k[-1]
+        self._pending = _take(t, ~done)
+        if not done.any():
+            return []
+        return [evaluate(_take(t, done), self.criteria, channel=self.channel)]
+
+    def finish(self) -> list[AcceptanceResult]:
+        """The stretch still open at the end of the run."""
+        t, self._pending = self._pending, None
+        if t is None or not t.n_points:
+            return []
+        return [evaluate(t, self.criteria, channel=self.channel)]
