@@ -153,10 +153,40 @@ def _open_bus(args: argparse.Namespace) -> Any:
     if not args.no_filter:
         kwargs["can_filters"] = can_filters()
     try:
-        return can.Bus(**kwargs)
+        bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as err:
         where = f"{args.interface or 'configured'} {args.channel or ''}".strip()
         raise ConfigError(f"cannot open CAN bus {where}: {err}") from err
+    _raise_receive_buffer(bus)
+    return bus
+
+
+RECEIVE_BUFFER_BYTES = 4 * 2**20
+"""Socket receive buffer asked for a SocketCAN bus: about 10 s of 4 ch × 25.6 kHz frames
+(the kernel default, about 208 KiB, holds half a second; a pause of the process longer
+than that loses frames before the recorder sees them)."""
+
+
+def _raise_receive_buffer(bus: Any) -> None:
+    """Best effort: a larger receive buffer for a socket-based bus (SocketCAN).
+
+    As root ``SO_RCVBUFFORCE`` passes ``net.core.rmem_max``; otherwise ``SO_RCVBUF`` is
+    capped by it. Buses without a socket are left alone.
+    """
+    import socket
+
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket):
+        return
+    force = getattr(socket, "SO_RCVBUFFORCE", 33 if sys.platform.startswith("linux") else None)
+    for opt in (force, socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, RECEIVE_BUFFER_BYTES)
+            return
+        except OSError:
+            continue
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
@@ -340,9 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
     rec.set_defaults(func=_cmd_live, record=None)
 
     from corrmeas.reporting.cli import add_report_parser, add_roughness_parser
+    from corrmeas.reporting.compare import add_compare_parser, add_diagnose_parser
 
     add_roughness_parser(sub)
     add_report_parser(sub)
+    add_compare_parser(sub)
+    add_diagnose_parser(sub)
     return p
 
 

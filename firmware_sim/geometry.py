@@ -10,6 +10,9 @@ The rail geometry is the sum of
 * discrete **features** (:class:`Corrugation`, :class:`Weld`, :class:`Joint`,
   :class:`Squat`), closed-form and C¹-smooth (a C¹ profile keeps the acceleration
   bounded), zero outside their chainage extent, evaluated exactly at any chainage;
+* **timed features** (:class:`Resonance`): not geometry but an input the wheel feels
+  as if it were, locked to a frequency (its phase advances with time, not
+  distance), over a chainage span; evaluated only when the instants are given;
 * a stationary random **background roughness** (:class:`RoughnessGenerator`) with a
   prescribed one-third-octave spectrum: unit white noise on a fine chainage grid
   (``dx``), shaped by a linear-phase FIR, interpolated between grid points with a
@@ -271,6 +274,86 @@ class Squat:
             "chainage_end_m": self.end_m,
             "length_m": self.length_m,
             "depth_m": self.depth_m,
+        }
+
+
+@dataclass(frozen=True)
+class Resonance:
+    """A component locked to a frequency over a chainage span (a *timed* feature).
+
+    y = ½·A(c)·w(c)·cos(2π·f·t + φ), with t the instant the wheel is at chainage c,
+    A the peak-to-peak of the *equivalent geometry* (the rail geometry that would
+    give the wheel the same input), changing linearly from ``ptp_m`` at ``start_m``
+    to ``ptp_end_m`` at ``end_m``, and w a sin² taper over ``taper_m`` at both ends.
+    At speed v it shows at the wavelength v/f, so it moves with the measuring speed,
+    whereas rail geometry keeps its wavelength. It stands for a resonance of the
+    vehicle/track system excited over that span (see docs/scenarios.md); it is not
+    part of the rail geometry (the truth profile leaves it out).
+
+    Attributes
+    ----------
+    start_m, end_m : float
+        Chainage extent, m.
+    frequency_hz : float
+        f, Hz.
+    ptp_m, ptp_end_m : float
+        Equivalent geometric peak-to-peak at the start and end of the span, m.
+    taper_m : float
+        Length of each end taper, m (≤ half the span).
+    phase_rad : float
+        φ at t = 0 (the run's first sample).
+    """
+
+    kind: ClassVar[str] = "resonance"
+    timed: ClassVar[bool] = True
+    start_m: float
+    end_m: float
+    frequency_hz: float
+    ptp_m: float
+    ptp_end_m: float
+    taper_m: float
+    phase_rad: float = 0.0
+
+    def ptp_at(self, chainage_m: ArrayLike) -> F64:
+        """Untapered equivalent peak-to-peak at the chainages, m."""
+        c = np.asarray(chainage_m, dtype=float)
+        u = np.clip((c - self.start_m) / (self.end_m - self.start_m), 0.0, 1.0)
+        return self.ptp_m + (self.ptp_end_m - self.ptp_m) * u
+
+    def evaluate(self, chainage_m: F64) -> F64:
+        """Zero: a timed feature is not rail geometry (see :meth:`evaluate_timed`)."""
+        return np.zeros(np.shape(chainage_m))
+
+    def evaluate_timed(self, chainage_m: F64, t_s: F64) -> F64:
+        """The input (m, as equivalent geometry) at chainages ``c`` reached at instants ``t``."""
+        c = np.asarray(chainage_m, dtype=float)
+        t = np.broadcast_to(np.asarray(t_s, dtype=float), c.shape)
+        out = np.zeros(c.shape)
+        m = (c >= self.start_m) & (c <= self.end_m)
+        if not m.any():
+            return out
+        cm, tm = c[m], t[m]
+        if self.taper_m > 0.0:
+            edge = np.minimum(cm - self.start_m, self.end_m - cm) / self.taper_m
+            w = np.sin(0.5 * np.pi * np.clip(edge, 0.0, 1.0)) ** 2
+        else:
+            w = np.ones(cm.shape)
+        # the phase in whole cycles first (t up to a day at kHz: keep the argument small)
+        cycles = np.mod(self.frequency_hz * tm, 1.0)
+        out[m] = 0.5 * self.ptp_at(cm) * w * np.cos(2.0 * np.pi * cycles + self.phase_rad)
+        return out
+
+    def truth(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "chainage_start_m": self.start_m,
+            "chainage_end_m": self.end_m,
+            "frequency_hz": self.frequency_hz,
+            "ptp_m": self.ptp_m,
+            "ptp_end_m": self.ptp_end_m,
+            "taper_m": self.taper_m,
+            "phase_rad": self.phase_rad,
+            "note": "not rail geometry: a frequency-locked input, shown at wavelength v/f",
         }
 
 
@@ -649,11 +732,34 @@ class RailGeometry:
     _starts: F64 = field(init=False, repr=False)
     _ends: F64 = field(init=False, repr=False)
     _order: list[Feature] = field(init=False, repr=False)
+    _timed: list[Resonance] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._order = sorted(self.features, key=lambda f: f.start_m)
+        self._timed = [f for f in self.features if isinstance(f, Resonance)]
+        self._order = sorted((f for f in self.features if not isinstance(f, Resonance)),
+                             key=lambda f: f.start_m)
         self._starts = np.array([f.start_m for f in self._order], dtype=float)
         self._ends = np.array([f.end_m for f in self._order], dtype=float)
+
+    @property
+    def has_timed(self) -> bool:
+        """Whether the rail has timed features (they need the instants)."""
+        return bool(self._timed)
+
+    def timed_between(self, lo: float, hi: float) -> list[Resonance]:
+        """Timed features whose extent meets [lo, hi]."""
+        return [f for f in self._timed if f.start_m <= hi and f.end_m >= lo]
+
+    def evaluate_timed(self, chainage_m: ArrayLike, t_s: ArrayLike) -> F64:
+        """The timed features' input at chainages ``c`` reached at instants ``t``, m."""
+        c = np.asarray(chainage_m, dtype=float)
+        out = np.zeros(c.shape)
+        if c.size == 0:
+            return out
+        t = np.broadcast_to(np.asarray(t_s, dtype=float), c.shape)
+        for f in self.timed_between(float(c.min()), float(c.max())):
+            out += f.evaluate_timed(c, t)
+        return out
 
     def features_between(self, lo: float, hi: float) -> list[Feature]:
         """Features whose extent meets [lo, hi]."""
@@ -663,7 +769,7 @@ class RailGeometry:
         return [f for f in self._order[:i1] if f.end_m >= lo]
 
     def evaluate(self, chainage_m: ArrayLike, *, roughness: bool = True) -> F64:
-        """Height at the chainages, m, positive up."""
+        """Height at the chainages, m, positive up (geometry only: no timed features)."""
         c = np.asarray(chainage_m, dtype=float)
         out = np.zeros(c.shape)
         if c.size == 0:

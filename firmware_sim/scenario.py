@@ -5,8 +5,9 @@ configuration tables verbatim** (``[vehicle]``, ``[daq]``, ``[[channel]]``,
 ``[track]``, ``[run]``), parsed by :func:`corrmeas.config.config_from_dict` so that
 there is one parser of them, and adds simulation-only tables: ``[sim]``,
 ``[speed]`` with ``[[speed.segment]]``, ``[rail.left|right]`` with corrugation,
-welds, joints, squats and roughness, ``[wheel]``, ``[sensor]``, ``[bus]``,
-``[odometer]``, ``[gps]``. Every key is documented in ``docs/scenarios.md``.
+welds, joints, squats, resonances (frequency-locked inputs) and roughness,
+``[wheel]``, ``[sensor]``, ``[bus]``, ``[odometer]``, ``[gps]``. Every key is documented
+in ``docs/scenarios.md``.
 
 Every key is checked for presence, type and range, unknown keys are rejected, and
 the cross-checks that make a scenario impossible are done before anything is
@@ -47,6 +48,7 @@ from firmware_sim.geometry import (
     Corrugation,
     Feature,
     Joint,
+    Resonance,
     RoughnessSpectrum,
     Squat,
     Weld,
@@ -199,6 +201,10 @@ class SimSettings:
         Chainage step of the truth geometry profile, m.
     board_temperature_c : float
         DAQ board temperature reported in ``DAQ_STATUS``, °C.
+    chainage_error_m : float
+        The run's stated chainage minus the true one, m: the wheel at stated
+        chainage c meets the rail (features, roughness) at true chainage c − error,
+        as if the odometer start were misstated (for alignment tests).
     """
 
     seed: int
@@ -210,6 +216,7 @@ class SimSettings:
     oversample: int = 1
     truth_dx_m: float = 1e-3
     board_temperature_c: float = 35.0
+    chainage_error_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -307,10 +314,15 @@ class LabelledFeature:
 
 @dataclass(frozen=True)
 class RailSpec:
-    """``[rail.left]`` / ``[rail.right]``: discrete features and background roughness."""
+    """``[rail.left]`` / ``[rail.right]``: discrete features and background roughness.
+
+    ``roughness_seed`` seeds the roughness instead of ``[sim] seed`` (None: the
+    scenario seed), so that runs with different seeds can measure the same rail.
+    """
 
     features: tuple[LabelledFeature, ...] = ()
     roughness: RoughnessSpectrum | None = None
+    roughness_seed: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -382,7 +394,7 @@ def _sim(t: Any) -> SimSettings:
         t,
         ("seed",),
         ("duration_s", "length_m", "physics", "start_time", "rail_model",
-         "oversample", "truth_dx_m", "board_temperature_c"),
+         "oversample", "truth_dx_m", "board_temperature_c", "chainage_error_m"),
     )
     r.only_one("duration_s", "length_m", required=False)
     start = r.t.get("start_time", DEFAULT_START_TIME)
@@ -412,6 +424,7 @@ def _sim(t: Any) -> SimSettings:
         oversample=oversample,
         truth_dx_m=r.number("truth_dx_m", 1e-3, lo=0.0, lo_open=True, hi=0.01),
         board_temperature_c=r.number("board_temperature_c", 35.0, lo=-40.0, hi=125.0),
+        chainage_error_m=r.number("chainage_error_m", 0.0, lo=-1000.0, hi=1000.0),
     )
 
 
@@ -458,7 +471,7 @@ def _speed(t: Any) -> tuple[float, tuple[Segment, ...]]:
 
 
 def _roughness(w: str, t: Any) -> RoughnessSpectrum:
-    r = _Table(w, t, (), ("spectrum", "levels_db", "first_band_m", "offset_db"))
+    r = _Table(w, t, (), ("spectrum", "levels_db", "first_band_m", "offset_db", "seed"))
     which = r.only_one("spectrum", "levels_db")
     offset = r.number("offset_db", 0.0, lo=-60.0, hi=40.0)
     if which == "spectrum":
@@ -504,6 +517,23 @@ def _corrugation(w: str, t: Any, rng: np.random.Generator) -> Corrugation:
     return Corrugation(start, end, lam, ptp, ptp_end, taper, phase)
 
 
+def _resonance(w: str, t: Any, rng: np.random.Generator) -> Resonance:
+    r = _Table(w, t, ("start_m", "end_m", "frequency_hz", "ptp_m"),
+               ("ptp_end_m", "taper_m", "phase_deg"))
+    start = r.number("start_m", lo=-1e7)
+    end = r.number("end_m", lo=-1e7)
+    if not end > start:
+        raise ConfigError(f"{w}.end_m must be greater than start_m")
+    f = r.number("frequency_hz", lo=0.0, lo_open=True, hi=1e5)
+    ptp = r.number("ptp_m", lo=0.0, lo_open=True, hi=0.005)
+    ptp_end = r.number("ptp_end_m", ptp, lo=0.0, hi=0.005)
+    taper = r.number("taper_m", min(1.0, 0.25 * (end - start)), lo=0.0, hi=0.5 * (end - start))
+    phase = rng.uniform(0.0, 2.0 * math.pi)  # drawn always: the seed's stream stays stable
+    if r.has("phase_deg"):
+        phase = math.radians(r.number("phase_deg", lo=-360.0, hi=360.0))
+    return Resonance(start, end, f, ptp, ptp_end, taper, phase)
+
+
 def _dip(w: str, t: Any, kind: str) -> Feature:
     if kind == "joint":
         r = _Table(w, t, ("chainage_m", "length_m", "depth_m"), ("step_m", "step_length_m"))
@@ -532,15 +562,24 @@ def _rails(t: Any, seed: int) -> dict[str, RailSpec]:
         if rail not in top.t:
             continue
         w = f"rail.{rail}"
-        r = _Table(w, top.t[rail], (), ("roughness", "corrugation", "weld", "joint", "squat"))
+        r = _Table(w, top.t[rail], (), ("roughness", "corrugation", "weld", "joint", "squat",
+                                        "resonance"))
         rough = _roughness(f"{w}.roughness", r.t["roughness"]) if r.has("roughness") else None
+        rough_seed = None
+        if rough is not None and "seed" in r.t["roughness"]:
+            rough_seed = _Table(f"{w}.roughness", r.t["roughness"], (), (
+                "spectrum", "levels_db", "first_band_m", "offset_db", "seed",
+            )).integer("seed", lo=0, hi=2**63 - 1)
         feats: list[LabelledFeature] = []
-        for kind in ("corrugation", "weld", "joint", "squat"):
+        for kind in ("corrugation", "weld", "joint", "squat", "resonance"):
             for i, ft in enumerate(r.tables(kind)):
                 label = f"{w}.{kind}[{i}]"
                 if kind == "corrugation":
                     rng = np.random.default_rng([seed, 0xC0, code, i])
                     f: Feature = _corrugation(label, ft, rng)
+                elif kind == "resonance":
+                    rng = np.random.default_rng([seed, 0xF0, code, i])
+                    f = _resonance(label, ft, rng)
                 else:
                     f = _dip(label, ft, kind)
                 feats.append(LabelledFeature(rail, label, f))
@@ -551,7 +590,7 @@ def _rails(t: Any, seed: int) -> dict[str, RailSpec]:
                     f"{w}: {b.label} [{b.feature.start_m:g}, {b.feature.end_m:g}] m overlaps "
                     f"{a.label} [{a.feature.start_m:g}, {a.feature.end_m:g}] m"
                 )
-        out[rail] = RailSpec(tuple(feats), rough)
+        out[rail] = RailSpec(tuple(feats), rough, rough_seed)
     return out
 
 
@@ -699,6 +738,11 @@ def _check_representable(sc: Scenario) -> None:
     for lf in sc.features():
         if isinstance(lf.feature, Corrugation):
             check(f"{lf.label}.wavelength_m", lf.feature.wavelength_m)
+        if isinstance(lf.feature, Resonance) and lf.feature.frequency_hz > limit:
+            raise ConfigError(
+                f"{lf.label}.frequency_hz = {lf.feature.frequency_hz:g} Hz is above "
+                f"{MAX_FRACTION_OF_FS:g}·fs = {limit:.0f} Hz (daq.sample_rate_hz = {fs:g})"
+            )
     for i, h in enumerate(sc.wheel.geometry.harmonics):
         check(f"wheel.harmonic[{i}].order = {h.order}: wavelength",
               sc.wheel.geometry.circumference_m / h.order)

@@ -182,7 +182,9 @@ class IndependentSource:
         s1 = float(w.travelled(t[-1:], wheel.offset_m)[0])
         gx = np.arange(s0 - 0.5, s1 + 0.5 + GEOMETRY_DX_M, GEOMETRY_DX_M)
         gy = w.effective_geometry_at_travelled(wheel, gx)
-        offset = (w.sign * w.start_chainage_m) % self.tracks[model].ring_length_m
+        # the supports belong to the true rail (sim.chainage_error_m shifts it)
+        true_start = w.start_chainage_m - w.chainage_error_m
+        offset = (w.sign * true_start) % self.tracks[model].ring_length_m
         res = simulate(
             self.tracks[model], gx, gy, speed, self.M_w, self.C_H, self.Q, self.fs_p,
             duration_s=(hi - lo) / self.fs_p, substeps=self.substeps, x0_m=s0,

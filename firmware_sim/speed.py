@@ -296,6 +296,30 @@ class SpeedProfile:
         dt = 2.0 * d / root if root > 0 else 0.0
         return float(self.t_s[k]) + dt
 
+    def times_at_distance(self, x_m: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`time_at_distance` of every element of ``x_m`` (vectorised), s.
+
+        Before 0 the initial speed is assumed (negative times), beyond the end the
+        final speed; ``inf`` where the run never gets there (NaN before 0 at v₀ = 0).
+        """
+        x = np.asarray(x_m, dtype=float)
+        k = np.clip(np.searchsorted(self.x_m, x, side="left") - 1, 0, len(self.kinds) - 1)
+        v0 = self.v_ms[k]
+        a = self._accel()[k]
+        d = x - self.x_m[k]
+        root = v0 + np.sqrt(np.maximum(v0 * v0 + 2.0 * a * d, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dt = np.where(root > 0, 2.0 * d / np.where(root > 0, root, 1.0), 0.0)
+            t = self.t_s[k] + dt
+            vend = float(self.v_ms[-1])
+            after = (float(self.t_s[-1]) + (x - self.x_m[-1]) / vend if vend > 0
+                     else np.full(x.shape, np.inf))
+            v_start = float(self.v_ms[0])
+            before = x / v_start if v_start > 0 else np.full(x.shape, np.nan)
+        t = np.where(x > self.x_m[-1], after, t)
+        t = np.where(x < 0.0, before, t)
+        return np.asarray(np.where(x == 0.0, 0.0, t), dtype=np.float64)
+
     def summary(self) -> dict[str, object]:
         """A JSON-able summary: duration, distance, top speed and the pieces."""
         pieces = [

@@ -9,7 +9,7 @@ written by ``firmware-sim run --truth PATH`` as
   the channels with the chainage range each covered, the sensor settings, the run
   configuration (TOML and parsed), seed and physics tier;
 * ``PATH`` with suffix ``.npz`` beside it: the rail geometry profile on a uniform
-  chainage grid over everything the wheels covered — ``chainage_m`` and, per rail,
+  (true) chainage grid over everything the wheels covered — ``chainage_m`` and, per rail,
   ``<rail>_m`` (features + roughness, m, positive up) and ``<rail>_roughness_m``
   (the background alone), heights stored as float32. The wheel's own
   out-of-roundness is not in it (it is not rail geometry).
@@ -84,6 +84,7 @@ class Truth:
         """The profile's chainage grid (multiples of ``dx``) over what the wheels covered."""
         dx = dx_m if dx_m is not None else self.scenario.sim.truth_dx_m
         lo, hi = self.world.chainage_range()
+        lo, hi = lo - self.world.chainage_error_m, hi - self.world.chainage_error_m  # true rail
         return np.arange(math.floor(lo / dx), math.ceil(hi / dx) + 1, dtype=np.float64) * dx
 
     def profile(self, dx_m: float | None = None) -> dict[str, NDArray[np.float64]]:
@@ -124,7 +125,12 @@ class Truth:
                 r = spec.roughness
                 rough[rail] = {"spectrum": r.name, "band_centres_m": r.centres_m,
                                "levels_db": r.levels_db, "rms_m": r.rms_m}
+                if spec.roughness_seed is not None:  # only when given: the format stays
+                    rough[rail]["seed"] = spec.roughness_seed
         wheel = sc.wheel.geometry
+        extra: dict[str, Any] = {}
+        if w.chainage_error_m:  # only when given: the truth of other runs stays as it was
+            extra["chainage_error_m"] = w.chainage_error_m
         return _jsonable({
             "format": FORMAT,
             "creator": f"firmware_sim {__version__}",
@@ -137,6 +143,7 @@ class Truth:
             "run_direction": sc.config.run.direction,
             "start_chainage_m": sc.config.run.start_chainage_m,
             "chainage_range_m": list(w.chainage_range()),
+            **extra,
             "speed": sc.speed.summary(),
             "channels": channels,
             "features": self.features(),

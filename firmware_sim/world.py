@@ -7,7 +7,12 @@ functions of time for every measured wheel (one per configured channel):
   distance is x(t) − offset_a and its chainage ``start + sign·(x(t) − offset_a)``
   (``[run] start_chainage_m``, ``direction``);
 * the *effective geometry* the wheel follows: the rail's geometry at that chainage
-  plus the wheel's own out-of-roundness at the distance rolled (both positive up);
+  plus the wheel's own out-of-roundness at the distance rolled (both positive up),
+  plus the input of any timed feature (:class:`~firmware_sim.geometry.Resonance`)
+  at the instant the wheel is there;
+* ``[sim] chainage_error_m``: the run's stated chainage is that much ahead of the
+  true one, so the rail met at stated chainage c is the rail at c − error (the
+  features and roughness are given in true chainage);
 * the track model in force there (``[track]`` and its sections), as an index
   into :attr:`World.models`.
 """
@@ -63,8 +68,9 @@ class World:
             if spec is None:
                 self.rails[rail] = RailGeometry()
                 continue
+            seed = sc.sim.seed if spec.roughness_seed is None else spec.roughness_seed
             rough = (
-                RoughnessGenerator(spec.roughness, sc.sim.seed, code)
+                RoughnessGenerator(spec.roughness, seed, code)
                 if spec.roughness is not None
                 else None
             )
@@ -90,6 +96,7 @@ class World:
         self._sec_model = np.array([models.index(s.model) for s in reg.sections], dtype=np.int64)
         self.start_chainage_m = sc.config.run.start_chainage_m
         self.sign = sc.config.run.sign
+        self.chainage_error_m = sc.sim.chainage_error_m
 
     # -- motion
     def travelled(self, t_s: ArrayLike, offset_m: float = 0.0) -> F64:
@@ -103,6 +110,11 @@ class World:
     def chainage_of_travelled(self, s_m: ArrayLike) -> F64:
         """Chainage at an axle's travelled distance ``s_m``, m."""
         return self.start_chainage_m + self.sign * np.asarray(s_m, dtype=float)
+
+    def rail_chainage(self, stated_m: ArrayLike) -> F64:
+        """True chainage of the rail under a wheel at stated chainage ``stated_m``, m."""
+        c = np.asarray(stated_m, dtype=float)
+        return c - self.chainage_error_m if self.chainage_error_m else c
 
     def chainage_range(self) -> tuple[float, float]:
         """Lowest and highest chainage any measured wheel reaches in the run, m."""
@@ -126,19 +138,36 @@ class World:
 
         ``wheel_m``: the wheel's out-of-roundness at ``rolled_m`` if already known.
         """
-        chainage = self.chainage_of_travelled(x_m - wheel.offset_m)
-        y = self.rails[wheel.channel.rail].evaluate(chainage)
+        chainage = self.rail_chainage(self.chainage_of_travelled(x_m - wheel.offset_m))
+        rail = self.rails[wheel.channel.rail]
+        y = rail.evaluate(chainage)
+        if rail.has_timed:
+            y = y + self._timed(rail, chainage, x_m)
         if wheel.wheel is not None:
             y = y + (wheel.wheel.evaluate(rolled_m) if wheel_m is None else wheel_m)
         return y
 
     def effective_geometry_at_travelled(self, wheel: Wheel, s_m: F64) -> F64:
         """The same as a function of the axle's travelled distance, m."""
-        y = self.rails[wheel.channel.rail].evaluate(self.chainage_of_travelled(s_m))
+        chainage = self.rail_chainage(self.chainage_of_travelled(s_m))
+        rail = self.rails[wheel.channel.rail]
+        y = rail.evaluate(chainage)
+        if rail.has_timed:
+            y = y + self._timed(rail, chainage, np.asarray(s_m) + wheel.offset_m)
         if wheel.wheel is not None:
             rolled = self.scenario.speed.rolled_at_distance(np.asarray(s_m) + wheel.offset_m)
             y = y + wheel.wheel.evaluate(rolled)
         return y
+
+    def _timed(self, rail: RailGeometry, chainage: F64, x_m: ArrayLike) -> F64:
+        """Timed features at the rail chainages, reached when the vehicle has travelled
+        ``x_m``: both tiers evaluate them at the first instant the vehicle is there (the
+        independent tier's input is a function of distance), so they agree."""
+        c = np.asarray(chainage, dtype=float)
+        if c.size == 0 or not rail.timed_between(float(c.min()), float(c.max())):
+            return np.zeros(c.shape)
+        t = self.scenario.speed.times_at_distance(x_m)
+        return rail.evaluate_timed(c, np.where(np.isfinite(t), t, 0.0))
 
     # -- track
     def model_index(self, chainage_m: ArrayLike) -> NDArray[np.int64]:
