@@ -6,6 +6,9 @@ Prints:
   (target >= 60x on one core);
 - the DSP stage alone (the geometry filter over the same samples) against one
   whole-record ``numpy.fft.rfft`` of the same data (target <= 3x);
+- with ``--stages``, where the time goes: the replay once more in this process with the
+  stages timed (reading + decoding, geometry filter, odometry, resampling, analysis,
+  Rerun sink);
 - with ``--memory``, the peak resident memory of replaying a 10- and a 60-minute run
   (target: within 10 %, and under 1 GB).
 
@@ -152,10 +155,62 @@ def dsp_floor(path: Path) -> None:
           f"ratio {t_dsp / t_fft:.2f}x (target <= 3x)")
 
 
+def stages(path: Path, folder: Path) -> None:
+    """Replay in this process with the main stages timed (wall s, shares of the total)."""
+    import collections
+
+    import corrmeas.analysis.analyzer as an
+    import corrmeas.decode.frames as fr
+    import corrmeas.dsp.distance as dist
+    import corrmeas.dsp.fir as fir
+    import corrmeas.pipeline as pl
+    import corrmeas.session as se
+    from corrmeas.cli import main as cli_main
+
+    spent: dict[str, float] = collections.defaultdict(float)
+
+    def timed(owner: object, name: str, key: str) -> None:
+        f = getattr(owner, name)
+
+        def g(*a: object, **k: object) -> object:
+            t = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[key] += time.perf_counter() - t
+
+        setattr(owner, name, g)
+
+    timed(fr.FrameDecoder, "push", "decoding")
+    timed(fir.StreamingFIR, "push", "geometry filter (FIR)")
+    timed(dist.OdometerTracker, "positions_range", "odometry (positions)")
+    timed(pl, "resample_to_distance", "resampling to 1 mm")
+    timed(an.Analyzer, "push", "analysis")
+    timed(an.Analyzer, "finish", "analysis")
+    timed(se.Session, "_sink", "sinks (Rerun, profile)")
+    os.environ.setdefault("RERUN_ANALYTICS", "off")
+    t0 = time.perf_counter()
+    cli_main(["replay", str(path), "--no-progress", "--rrd", str(folder / "stages.rrd"),
+              "--report", str(folder / "stages.json")])
+    total = time.perf_counter() - t0
+    # _sink includes nothing of the others; analysis and the FIR run inside Pipeline.push
+    for key, sec in sorted(spent.items(), key=lambda kv: -kv[1]):
+        print(f"  {key:28s} {sec:6.1f} s  {sec / total:6.1%}")
+    rest = total - sum(spent.values())
+    print(f"  {'reading, chain glue, rest':28s} {rest:6.1f} s  {rest / total:6.1%}")
+    print(f"  {'total (in-process)':28s} {total:6.1f} s  -> {path_minutes(path) * 60 / total:.1f}x "
+          "real time")
+
+
+def path_minutes(path: Path) -> float:
+    return float(path.stem.split("-")[1].removesuffix("min"))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--memory", action="store_true", help="also compare 10 vs 60 minutes")
+    ap.add_argument("--stages", action="store_true", help="also time the stages")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -165,6 +220,8 @@ def main() -> None:
         print(f"replay of {args.minutes:g} min, 4 ch x 25.6 kHz: {wall:.1f} s wall -> "
               f"{ratio:.1f}x real time (target >= 60x); peak RSS {rss:.0f} MB")
         dsp_floor(path)
+        if args.stages:
+            stages(path, folder)
         if args.memory:
             rss_by_len = {args.minutes: rss}
             long = make_run(folder, 60.0)

@@ -236,7 +236,7 @@ class _ChannelChain:
     def _run(self, first: int, x: NDArray[np.float64], tracker: OdometerTracker,
              reg: _Register, cfg: RunConfig, settings: PipelineSettings) -> list[DistanceGrid]:
         idx = first + np.arange(x.size, dtype=np.int64)
-        d, v = tracker.positions(idx)
+        d, v = tracker.positions_range(first, x.size)
         d = d - self.offset_m  # where this wheel is: its own path distance
         unplaced = np.isnan(d)
         self.samples_unplaced += int(unplaced.sum())

@@ -18,7 +18,6 @@ import numpy as np
 
 from corrmeas import __version__
 from corrmeas.analysis import Finding, Spectrogram
-from corrmeas.analysis.spectrum import SectionSpectrum
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
 from corrmeas.reporting.grinding import GrindingRow, merge_rows, rows_from_acceptance
@@ -119,7 +118,10 @@ class Session:
         self.sleeper_passing: list[tuple[int, Finding]] = []
         first_axle = min(c.axle for c in cfg.channels)
         self._spectrum_channels = {c.index for c in cfg.channels if c.axle == first_axle}
-        self._sections: list[tuple[int, SectionSpectrum]] = []
+        # the spectrogram's columns, compact (not the sections: memory must not grow with
+        # the run by more than these levels): channel -> (mid path m, chainage m, levels)
+        self._spectro: dict[int, tuple[list[float], list[float], list[np.ndarray]]] = {}
+        self._spectro_wavelength: dict[int, np.ndarray] = {}
         self._acceptance = {c.index: StreamingAcceptance(outputs.criteria, rail=c.rail,
                                                          channel=c.index)
                             for c in cfg.channels}
@@ -139,7 +141,13 @@ class Session:
                 self.profile.write(res.geometry)
         self.findings += res.findings
         self.sleeper_passing += res.sleeper_passing
-        self._sections += [(ch, s) for ch, s in res.sections if s.valid]
+        for ch, sec in res.sections:
+            if sec.valid:
+                mid, chain, lev = self._spectro.setdefault(ch, ([], [], []))
+                mid.append(0.5 * (sec.path_start_m + sec.path_end_m))
+                chain.append(sec.chainage_m)
+                lev.append(np.asarray(sec.level_db, np.float32))
+                self._spectro_wavelength.setdefault(ch, np.asarray(sec.level_wavelength_m))
         for ch, trace in res.bands:
             for result in self._acceptance[ch].push(trace):
                 self._grinding_rows += rows_from_acceptance(result)
@@ -243,9 +251,10 @@ class Session:
              f"{r.worst_value_m * 1e6:.1f} µm > {r.limit_m * 1e6:.3g} µm")
             for r in self.grinding])
         for c in self.cfg.channels:
-            secs = [s for ch, s in self._sections if ch == c.index]
-            if secs:
-                sg = Spectrogram.from_sections(secs)
+            if c.index in self._spectro:
+                mid, chain, lev = self._spectro[c.index]
+                sg = Spectrogram(np.array(mid), np.array(chain),
+                                 self._spectro_wavelength[c.index], np.vstack(lev))
                 self.rerun.spectrogram(c.index, c.rail, sg.level_db.T, sg.wavelength_m)
         track = self.pipeline.gps_track
         if track and fnd:

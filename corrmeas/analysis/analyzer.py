@@ -53,6 +53,7 @@ from corrmeas.analysis.findings import (
     CorrugationCandidate,
     DipCandidate,
     Envelope,
+    EnvelopeStore,
     Finding,
     SpectralPeak,
     WheelContext,
@@ -290,6 +291,7 @@ class Analyzer:
         self._borrowed = 0  # pending entries from this push whose heights are the caller's
         self._next_block = 0
         self._candidates: list[CorrugationCandidate] = []
+        self._envelopes = EnvelopeStore()  # on disk: memory does not grow with the run
         self._dips: list[DipCandidate] = []
         self._wheel_power: list[FloatArray] = []
         self._wheel_back: list[FloatArray] = []
@@ -582,8 +584,8 @@ class Analyzer:
             wheel_row = -1
             if wheel_pw is not None and wheel_bg is not None:
                 wheel_row = len(self._wheel_power)
-                self._wheel_power.append(wheel_pw[i])
-                self._wheel_back.append(wheel_bg[i])
+                self._wheel_power.append(wheel_pw[i].copy())  # not views of the block's
+                self._wheel_back.append(wheel_bg[i].copy())  # arrays: those would stay
                 self._wheel_starts.append(start)
                 self._wheel_speed.append(speed)
             self._add_candidates(blk, index, start, peaks[i], speed, wheel_row)
@@ -671,7 +673,8 @@ class Analyzer:
     ) -> None:
         for pk in peaks:
             env = self._envelope(blk, start, 1.0 / pk.wavenumber_per_m, pk.band)
-            self._candidates.append(CorrugationCandidate(index, start, pk, env, speed, wheel_row))
+            self._candidates.append(CorrugationCandidate(index, start, pk, self._envelopes.put(env),
+                                                         speed, wheel_row))
 
     def _envelope(self, blk: _Block, start: int, wavelength_m: float, band: int) -> Envelope:
         plan = self._require_plan()

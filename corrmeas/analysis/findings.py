@@ -503,6 +503,75 @@ class Envelope:
     ok_amplitude: BoolArray
 
 
+class EnvelopeStore:
+    """Candidate envelopes kept in an anonymous temporary file instead of memory.
+
+    A run's candidates grow with its length (on rough rail, a few hundred per minute of
+    4-channel data); only the few that form patches are read back at the end. Values
+    round-trip bit for bit.
+    """
+
+    _ITEM = (8, 8, 8, 1, 1)  # rms, ptp, amplitude (float64); ok, ok_amplitude (bool)
+
+    def __init__(self) -> None:
+        import tempfile
+
+        self._file = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the store
+        self._end = 0
+
+    def put(self, env: Envelope) -> StoredEnvelope:
+        """Write an envelope; a reference that reads it back on access."""
+        n = env.rms_m.size
+        parts = (np.asarray(env.rms_m, np.float64), np.asarray(env.ptp_m, np.float64),
+                 np.asarray(env.amplitude_m, np.float64), np.asarray(env.ok, np.bool_),
+                 np.asarray(env.ok_amplitude, np.bool_))
+        if any(p.size != n for p in parts):
+            raise ValueError("envelope arrays differ in length")
+        self._file.seek(self._end)
+        for p in parts:
+            self._file.write(np.ascontiguousarray(p).tobytes())
+        ref = StoredEnvelope(self, self._end, n, env.first, env.step)
+        self._end += n * sum(self._ITEM)
+        return ref
+
+    def read(self, offset: int, n: int, k: int) -> NDArray[np.generic]:
+        """Array ``k`` (0–4, in :class:`Envelope` field order) of the envelope at ``offset``."""
+        start = offset + n * sum(self._ITEM[:k])
+        self._file.seek(start)
+        raw = self._file.read(n * self._ITEM[k])
+        return np.frombuffer(raw, np.float64 if k < 3 else np.bool_)
+
+
+class StoredEnvelope:
+    """An :class:`Envelope` in an :class:`EnvelopeStore` (same attributes, read on access)."""
+
+    __slots__ = ("_n", "_offset", "_store", "first", "step")
+
+    def __init__(self, store: EnvelopeStore, offset: int, n: int, first: int, step: int) -> None:
+        self._store, self._offset, self._n = store, offset, n
+        self.first, self.step = first, step
+
+    @property
+    def rms_m(self) -> FloatArray:
+        return np.asarray(self._store.read(self._offset, self._n, 0), np.float64)
+
+    @property
+    def ptp_m(self) -> FloatArray:
+        return np.asarray(self._store.read(self._offset, self._n, 1), np.float64)
+
+    @property
+    def amplitude_m(self) -> FloatArray:
+        return np.asarray(self._store.read(self._offset, self._n, 2), np.float64)
+
+    @property
+    def ok(self) -> BoolArray:
+        return np.asarray(self._store.read(self._offset, self._n, 3), np.bool_)
+
+    @property
+    def ok_amplitude(self) -> BoolArray:
+        return np.asarray(self._store.read(self._offset, self._n, 4), np.bool_)
+
+
 @dataclass(frozen=True, eq=False)
 class CorrugationCandidate:
     """A spectral peak of one section together with its narrow-band envelope.
@@ -514,7 +583,7 @@ class CorrugationCandidate:
     start : int
         Run sample where the section starts.
     peak : SpectralPeak
-    envelope : Envelope
+    envelope : Envelope or StoredEnvelope
         From half a section before to half a section after the section.
     speed_ms : float or None
         Mean speed over the section.
@@ -525,7 +594,7 @@ class CorrugationCandidate:
     section: int
     start: int
     peak: SpectralPeak
-    envelope: Envelope
+    envelope: Envelope | StoredEnvelope
     speed_ms: float | None
     wheel_row: int = -1
 

@@ -208,6 +208,8 @@ class OdometerTracker:
             np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
         self._window: int | None = None
         self._smoothed: dict[tuple[int, int, int], Odometry] = {}  # cache per segment
+        self._ranges: dict[tuple[int, int, int, int], tuple[NDArray[np.float64],
+                                                            NDArray[np.float64]]] = {}
 
     def push(self, sample_index: NDArray[np.int64], pulse_count: NDArray[np.uint32],
              reverse: NDArray[np.bool_]) -> None:
@@ -285,6 +287,24 @@ class OdometerTracker:
             d, v = interpolate_position(odo, q[sel], self.fs)
             dist[sel], vel[sel] = d, v
         return dist, vel
+
+    def positions_range(self, first: int, n: int) -> tuple[NDArray[np.float64],
+                                                          NDArray[np.float64]]:
+        """:meth:`positions` of sample indices ``first … first + n − 1`` (read-only).
+
+        The channels of one push ask for the same range: it is computed once per state
+        of the latches.
+        """
+        key = (first, n, int(self._si.size), int(self._si[-1]) if self._si.size else -1)
+        hit = self._ranges.get(key)
+        if hit is None:
+            d, v = self.positions(first + np.arange(n, dtype=np.int64))
+            d.flags.writeable = False
+            v.flags.writeable = False
+            if len(self._ranges) >= 4:
+                self._ranges.clear()
+            hit = self._ranges[key] = (d, v)
+        return hit
 
     def trim(self, before_sample_index: int) -> None:
         """Forget latches no longer needed for sample indices >= ``before_sample_index``."""
