@@ -55,6 +55,7 @@ from corrmeas.analysis.findings import (
     Envelope,
     EnvelopeStore,
     Finding,
+    RowStore,
     SpectralPeak,
     WheelContext,
     WheelEvidence,
@@ -293,8 +294,11 @@ class Analyzer:
         self._candidates: list[CorrugationCandidate] = []
         self._envelopes = EnvelopeStore()  # on disk: memory does not grow with the run
         self._dips: list[DipCandidate] = []
-        self._wheel_power: list[FloatArray] = []
-        self._wheel_back: list[FloatArray] = []
+        # per valid section, on disk (RowStore): the run's length does not grow memory
+        n_wheel = (0 if self.circumference_m is None
+                   else max_order(self.circumference_m, self.settings))
+        self._wheel_power = RowStore(n_wheel)
+        self._wheel_back = RowStore(n_wheel)
         self._wheel_starts: list[int] = []
         self._wheel_speed: list[float | None] = []
         self._has_speed = False
@@ -352,9 +356,9 @@ class Analyzer:
         lines: WheelLines | None = None
         if self.circumference_m is not None:
             n_max = max_order(self.circumference_m, s)
-            shape = (len(self._wheel_power), n_max)
-            P = np.array(self._wheel_power).reshape(shape)
-            B = np.array(self._wheel_back).reshape(shape)
+            P = self._wheel_power.array()
+            B = self._wheel_back.array()
+            assert P.shape[1] == n_max
             lines = wheel_lines(P, B, self.circumference_m, s)
             ctx = WheelContext(lines, P, B)
         findings: list[Finding] = classify_corrugation(self._candidates, grid, plan.sec, ctx, s)
@@ -584,8 +588,8 @@ class Analyzer:
             wheel_row = -1
             if wheel_pw is not None and wheel_bg is not None:
                 wheel_row = len(self._wheel_power)
-                self._wheel_power.append(wheel_pw[i].copy())  # not views of the block's
-                self._wheel_back.append(wheel_bg[i].copy())  # arrays: those would stay
+                self._wheel_power.append(wheel_pw[i])
+                self._wheel_back.append(wheel_bg[i])
                 self._wheel_starts.append(start)
                 self._wheel_speed.append(speed)
             self._add_candidates(blk, index, start, peaks[i], speed, wheel_row)

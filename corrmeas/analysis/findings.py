@@ -542,6 +542,42 @@ class EnvelopeStore:
         return np.frombuffer(raw, np.float64 if k < 3 else np.bool_)
 
 
+class RowStore:
+    """An append-only 2-D float64 array kept in an anonymous temporary file.
+
+    The per-section wheel line powers of a run grow with its length; they are needed
+    whole only at the end (the run's wheel verdict), and are read back from the file
+    through a memory map, a few columns or rows at a time.
+    """
+
+    def __init__(self, width: int) -> None:
+        import tempfile
+
+        self.width = int(width)
+        self._file = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the store
+        self.n_rows = 0
+
+    def __len__(self) -> int:
+        return self.n_rows
+
+    def append(self, row: FloatArray) -> None:
+        """Add one row (``width`` values)."""
+        r = np.ascontiguousarray(row, dtype=np.float64)
+        if r.shape != (self.width,):
+            raise ValueError(f"row of shape {r.shape}, expected ({self.width},)")
+        self._file.seek(self.n_rows * self.width * 8)
+        self._file.write(r.tobytes())
+        self.n_rows += 1
+
+    def array(self) -> FloatArray:
+        """The rows so far, shape ``(n_rows, width)``, read-only (memory-mapped)."""
+        if self.n_rows == 0 or self.width == 0:
+            return np.zeros((self.n_rows, self.width))
+        self._file.flush()
+        return np.asarray(np.memmap(self._file, dtype=np.float64, mode="r",
+                                    shape=(self.n_rows, self.width)))
+
+
 class StoredEnvelope:
     """An :class:`Envelope` in an :class:`EnvelopeStore` (same attributes, read on access)."""
 
@@ -1289,8 +1325,11 @@ def wheel_findings(
         orders = lines.related_orders
         strongest = int(np.argmax(np.where(rel, lines.median_power_m2, -1.0)))
         lam = float(lines.wavelength_m[strongest])
-        ratio_ok = wheel.power_m2 > settings.wheel_snr_min * wheel.background_m2
-        present: BoolArray = np.asarray(ratio_ok[:, rel].any(axis=1), dtype=bool)
+        cols = np.flatnonzero(rel)  # only the related lines' columns (memory-mapped)
+        present: BoolArray = np.asarray(
+            (np.asarray(wheel.power_m2[:, cols])
+             > settings.wheel_snr_min * np.asarray(wheel.background_m2[:, cols])).any(axis=1),
+            dtype=bool)
         starts = [int(s) for s in evidence.section_starts[present]]
         speeds = [
             s

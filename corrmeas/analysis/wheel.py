@@ -194,15 +194,22 @@ def wheel_lines(
             np.zeros(n_ord, dtype=bool),
             0,
         )
-    present = p > settings.wheel_snr_min * b
-    presence = present.mean(axis=0)
+    # a few columns at a time: the matrices may be memory-mapped run-length files, and
+    # every column's mean and median are the same computed alone
+    presence = np.empty(n_ord)
+    median = np.empty(n_ord)
+    for j in range(0, n_ord, 8):
+        pj = np.array(p[:, j : j + 8])
+        present = pj > settings.wheel_snr_min * np.asarray(b[:, j : j + 8])
+        presence[j : j + 8] = present.mean(axis=0)
+        median[j : j + 8] = np.median(pj, axis=0)
     related = (presence >= settings.wheel_presence_min) & (n_sec >= settings.wheel_min_sections)
     return WheelLines(
         float(circumference_m),
         orders,
         circumference_m / orders,
         presence,
-        np.median(p, axis=0),
+        median,
         related,
         int(n_sec),
     )

@@ -1,0 +1,44 @@
+"""The analysis keeps run-length data on disk: exact round trips, bounded memory."""
+
+import numpy as np
+import pytest
+
+from corrmeas.analysis.findings import Envelope, EnvelopeStore, RowStore
+
+
+def test_envelopes_round_trip_bit_for_bit():
+    rng = np.random.default_rng(3)
+    store = EnvelopeStore()
+    envs = []
+    for n in (1, 7, 200, 0, 33):
+        envs.append(Envelope(int(rng.integers(1e6)), 100, rng.standard_normal(n),
+                             rng.standard_normal(n), np.abs(rng.standard_normal(n)),
+                             rng.random(n) > 0.5, rng.random(n) > 0.3))
+    refs = [store.put(e) for e in envs]
+    for e, r in zip(reversed(envs), reversed(refs), strict=True):  # any order
+        assert (r.first, r.step) == (e.first, e.step)
+        for name in ("rms_m", "ptp_m", "amplitude_m", "ok", "ok_amplitude"):
+            got, want = getattr(r, name), getattr(e, name)
+            assert got.dtype == want.dtype
+            assert got.tobytes() == want.tobytes()
+
+
+def test_envelope_arrays_must_agree_in_length():
+    e = Envelope(0, 1, np.zeros(3), np.zeros(3), np.zeros(2), np.ones(3, bool), np.ones(3, bool))
+    with pytest.raises(ValueError, match="length"):
+        EnvelopeStore().put(e)
+
+
+def test_row_store_is_the_stacked_rows():
+    rng = np.random.default_rng(4)
+    rows = rng.standard_normal((500, 58))
+    store = RowStore(58)
+    assert store.array().shape == (0, 58)
+    for r in rows:
+        store.append(r)
+    a = store.array()
+    assert len(store) == 500
+    assert a.tobytes() == rows.tobytes()
+    assert not a.flags.writeable
+    with pytest.raises(ValueError, match="shape"):
+        store.append(np.zeros(57))
