@@ -17,6 +17,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -62,14 +63,18 @@ def _saturated_share(png: bytes) -> float:
 
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
-    if shutil.which("rerun") is None:
-        pytest.fail("the rerun viewer (rerun-sdk's `rerun`) is not on PATH")
+    # rerun-sdk's console script next to this interpreter (a pyenv shim may not exist
+    # yet for a freshly installed package), else on PATH
+    beside = Path(sys.executable).with_name("rerun")
+    exe = str(beside) if beside.exists() else shutil.which("rerun")
+    if exe is None:
+        pytest.fail("the rerun viewer (rerun-sdk's `rerun`) is not installed")
     home = tmp_path_factory.mktemp("rrhome")
     port = _free_port()
     env = dict(os.environ, HOME=str(home), RERUN_ANALYTICS="off",
                MESA_SHADER_CACHE_DIR=str(home / "mesa"))
     proc = subprocess.Popen(
-        ["rerun", "--headless", "--bind", "127.0.0.1", "--port", str(port),
+        [exe, "--headless", "--bind", "127.0.0.1", "--port", str(port),
          "--window-size", "1600x1000", "--hide-welcome-screen"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     from rerun.experimental import ViewerClient
