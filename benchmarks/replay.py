@@ -3,7 +3,7 @@
 Prints:
 - the end-to-end replay speed of a simulated N-minute, 4-channel, 25.6 kHz run
   (read, decode, geometry, analysis, .rrd and report written) as a ratio to real time
-  (target >= 60x on one core);
+  (target >= 60x on one core: the replay process is pinned to one CPU);
 - the DSP stage alone (the geometry filter over the same samples) against one
   whole-record ``numpy.fft.rfft`` of the same data (target <= 3x);
 - with ``--stages``, where the time goes: the replay once more in this process with the
@@ -101,10 +101,15 @@ def make_run(folder: Path, minutes: float) -> Path:
 def replay(path: Path, folder: Path) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MB) of ``corrmeas replay`` in a fresh process."""
     env = dict(os.environ, RERUN_ANALYTICS="off", HOME=str(folder))
+    # one core (the target's terms: the SDK's writer thread must not borrow a second
+    # one); the peak RSS is the child's own VmHWM (ru_maxrss would carry the parent's
+    # high-water mark across fork/exec on Linux)
     cmd = [sys.executable, "-c",
-           "import resource, sys, time; from corrmeas.cli import main; t = time.perf_counter();"
+           "import os, sys, time; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))});"
+           " from corrmeas.cli import main; t = time.perf_counter();"
            " rc = main(sys.argv[1:]); print('WALL', time.perf_counter() - t);"
-           " print('RSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)",
+           " hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0];"
+           " print('RSS', hwm.split()[1]); sys.exit(rc)",
            "replay", str(path), "--no-progress", "--rrd", str(path.with_suffix(".rrd")),
            "--report", str(path.with_suffix(".json"))]
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=folder, check=True)
@@ -189,6 +194,7 @@ def stages(path: Path, folder: Path) -> None:
     timed(an.Analyzer, "finish", "analysis")
     timed(se.Session, "_sink", "sinks (Rerun, profile)")
     os.environ.setdefault("RERUN_ANALYTICS", "off")
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as the target
     t0 = time.perf_counter()
     cli_main(["replay", str(path), "--no-progress", "--rrd", str(folder / "stages.rrd"),
               "--report", str(folder / "stages.json")])

@@ -71,6 +71,7 @@ class RerunSink:
 
         self.rr = rr
         self.rec = rr.RecordingStream("corrmeas", recording_id=recording_name)
+        self._to_file = target.rrd is not None
         if target.rrd is not None:
             self.rec.save(str(target.rrd))
         elif target.connect is not None:
@@ -189,6 +190,11 @@ class RerunSink:
                 )
         self._buf.clear()
         self._buffered = 0
+        # wait for the SDK to write what was sent: its sink queue is unbounded, and a
+        # replay produces faster than it encodes (measured: 60 M points grew the process
+        # by 660 MB without this, 100 MB with it). A viewer over the network gets a
+        # bounded wait, so a slow viewer cannot stall a live run.
+        self.rec.flush(timeout_sec=1e38 if self._to_file else 1.0)
         self._last_flush = time.monotonic()
 
     def geometry(self, pieces: list[GeometryPiece]) -> None:
