@@ -79,11 +79,12 @@ def viewer(tmp_path_factory):
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     from rerun.experimental import ViewerClient
 
-    client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+    client = None
     try:
         deadline = time.monotonic() + 60
-        while True:
+        while True:  # the viewer takes a moment to listen: connecting fails until then
             try:
+                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
                 client.get_state()
                 break
             except Exception:
