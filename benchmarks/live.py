@@ -23,8 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from replay import SCENARIO
 
+from corrmeas.cli import LIVE_RERUN_FLUSH_S
 from corrmeas.protocol.logformat import RunWriter, messages_from_frames
 from corrmeas.session import Outputs, Session
+from corrmeas.sinks.rerun_sink import RerunTarget
 from corrmeas.sources.live import LiveCapture
 from firmware_sim.run import frames as sim_frames
 from firmware_sim.scenario import parse_scenario
@@ -45,7 +47,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rec = RunWriter(Path(tmp) / "live.mcap", config_toml=sc.config_toml, fsync=False)
         cap = LiveCapture(rx, rec).start()
-        session = Session(sc.config, Outputs(), source="virtual bus")
+        session = Session(sc.config, Outputs(rerun=RerunTarget(rrd=Path(tmp) / "live.rrd"),
+                                             rerun_flush_s=LIVE_RERUN_FLUSH_S),
+                          source="virtual bus")
         t0 = time.monotonic() + 0.5
         sent = [0]
 
@@ -59,17 +63,30 @@ def main() -> None:
                 tx.send(m)
                 sent[0] += 1
 
+        # "published" = handed to the Rerun SDK and written: at each flush of the sink,
+        # everything processed so far is published; the latency that counts is that of
+        # the oldest sample in the flush (it arrived first)
+        latencies: list[float] = []
+        published = [0]
+        sink = session.rerun
+        assert sink is not None
+        flush = sink.flush_series
+
+        def timed_flush() -> None:
+            flush()
+            firsts = [c.first for c in session.pipeline.chains.values() if c.first is not None]
+            if firsts:
+                upto = min(firsts)
+                if upto > published[0]:
+                    latencies.append(time.monotonic() - (t0 + published[0] / fs))
+                    published[0] = upto
+
+        sink.flush_series = timed_flush  # type: ignore[method-assign]
         th = threading.Thread(target=send, daemon=True)
         th.start()
-        latencies: list[float] = []
         for batch in cap.batches(poll_s=0.1):
             if batch.size:
                 session.feed(batch)
-                firsts = [c.first for c in session.pipeline.chains.values()
-                          if c.first is not None]
-                if firsts:  # everything before the oldest waiting sample is published
-                    published_to = min(firsts) / fs
-                    latencies.append(time.monotonic() - (t0 + published_to))
             if not th.is_alive() and time.monotonic() - cap.last_frame_wall_s > 1.0:
                 cap.stop()
         summary = session.close()
@@ -81,7 +98,9 @@ def main() -> None:
     print(f"sent {sent[0]}, received {st.frames_received}, recorded {st.frames_recorded}, "
           f"lost {sent[0] - st.frames_received}, not analysed (overload) {st.dropped_frames}; "
           f"decoder: frames_lost {summary.irregularities['frames_lost']}")
-    print(f"latency arrival -> geometry published: p50 {np.percentile(lat, 50) * 1e3:.0f} ms, "
+    print(f"latency arrival -> geometry in Rerun (.rrd, flushed every "
+          f"{LIVE_RERUN_FLUSH_S:g} s; the oldest sample of each flush): "
+          f"p50 {np.percentile(lat, 50) * 1e3:.0f} ms, "
           f"p99 {np.percentile(lat, 99) * 1e3:.0f} ms, max {lat.max() * 1e3:.0f} ms "
           f"(target p99 < 500 ms)")
 

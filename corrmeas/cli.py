@@ -161,6 +161,9 @@ def _open_bus(args: argparse.Namespace) -> Any:
     return bus
 
 
+LIVE_RERUN_FLUSH_S = 0.1
+"""Live: the geometry and bands reach Rerun (file or viewer) at least this often."""
+
 RECEIVE_BUFFER_BYTES = 4 * 2**20
 """Socket receive buffer asked for a SocketCAN bus: about 10 s of 4 ch × 25.6 kHz frames
 (the kernel default, about 208 KiB, holds half a second; a pause of the process longer
@@ -211,7 +214,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
         assert cfg is not None
         outputs = Outputs(rerun=_rerun_target(args, Path("live.rrd")),
                           report=Path(args.report) if args.report else None,
-                          profile=Path(args.profile) if args.profile else None)
+                          profile=Path(args.profile) if args.profile else None,
+                          rerun_flush_s=LIVE_RERUN_FLUSH_S)
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}")
     capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args)).start()
 

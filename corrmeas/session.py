@@ -34,6 +34,7 @@ class Outputs:
     report: Path | None = None
     profile: Path | None = None
     criteria: AcceptanceCriteria = DEFAULT_CRITERIA  # for the grinding stretches
+    rerun_flush_s: float | None = None  # live: hand series to Rerun at least this often
     grinding_gap_m: float = 10.0
 
 
@@ -107,7 +108,8 @@ class Session:
             self.rerun = RerunSink(outputs.rerun, recording_name=Path(source).stem,
                                    rails=[(c.index, c.rail) for c in cfg.channels],
                                    band_names=[b.name for b in
-                                               self.pipeline.settings.analysis.bands])
+                                               self.pipeline.settings.analysis.bands],
+                                   flush_interval_s=outputs.rerun_flush_s)
         self.profile: ProfileWriter | None = None
         if outputs.profile is not None:
             self.profile = ProfileWriter(outputs.profile, self.pipeline.settings.dx_m,
