@@ -48,7 +48,8 @@ def main() -> None:
         rec = RunWriter(Path(tmp) / "live.mcap", config_toml=sc.config_toml, fsync=False)
         cap = LiveCapture(rx, rec).start()
         session = Session(sc.config, Outputs(rerun=RerunTarget(rrd=Path(tmp) / "live.rrd"),
-                                             rerun_flush_s=LIVE_RERUN_FLUSH_S),
+                                             rerun_flush_s=LIVE_RERUN_FLUSH_S,
+                                             analysis_thread=True),
                           source="virtual bus")
         t0 = time.monotonic() + 0.5
         sent = [0]

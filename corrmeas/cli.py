@@ -215,7 +215,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         outputs = Outputs(rerun=_rerun_target(args, Path("live.rrd")),
                           report=Path(args.report) if args.report else None,
                           profile=Path(args.profile) if args.profile else None,
-                          rerun_flush_s=LIVE_RERUN_FLUSH_S)
+                          rerun_flush_s=LIVE_RERUN_FLUSH_S, analysis_thread=True)
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}")
     capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args)).start()
 

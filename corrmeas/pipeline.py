@@ -306,6 +306,10 @@ class Pipeline:
                                       cfg.run.start_chainage_m, cfg.run.sign)
             for c in cfg.channels
         }
+        # live: geometry is published before it is analysed (Session runs the analysis
+        # in a worker thread); replay analyses inline
+        self.defer_analysis = False
+        self._deferred: list[tuple[int, DistanceGrid]] = []
         self.gps: list[GpsFixes] = []
         self.gps_track: list[tuple[float, float, float]] = []  # (chainage, lat, lon)
         self.event_chainage: list[tuple[float, Irregularity]] = []
@@ -337,6 +341,8 @@ class Pipeline:
         for run in dec.runs:
             self.chains[run.channel].add(run)
         res = self._advance(final=True)
+        for ch, grid in self.take_deferred():  # the analysis worker has stopped by now
+            self.analyse(ch, grid, res)
         for ch, an in self.analysis.items():
             result = an.analyzer.finish()
             if result.bands.n_points:
@@ -362,15 +368,32 @@ class Pipeline:
                 res.geometry.append(GeometryPiece(chain.ch, chain.rail, grid,
                                                   self.cfg.run.start_chainage_m,
                                                   self.cfg.run.sign))
-                for bands, sections in self.analysis[chain.ch].push(grid):
-                    if bands.n_points:
-                        res.bands.append((chain.ch, bands))
-                    res.sections += [(chain.ch, sec) for sec in sections]
+                if self.defer_analysis:
+                    self._deferred.append((chain.ch, grid))
+                else:
+                    self.analyse(chain.ch, grid, res)
         self._place(until, final)
         starts = [c.first for c in self.chains.values() if c.first is not None]
         if starts:
             self.tracker.trim(min(starts))
         return res
+
+    def analyse(self, ch: int, grid: DistanceGrid, into: PushResult) -> None:
+        """Push one channel's geometry piece to its analysis; bands and sections to ``into``.
+
+        With :attr:`defer_analysis` the caller runs this for the pieces of
+        :meth:`take_deferred` (one channel's pieces in order; e.g. in a worker thread,
+        which then is the only user of the analysis until :meth:`finish`).
+        """
+        for bands, sections in self.analysis[ch].push(grid):
+            if bands.n_points:
+                into.bands.append((ch, bands))
+            into.sections += [(ch, sec) for sec in sections]
+
+    def take_deferred(self) -> list[tuple[int, DistanceGrid]]:
+        """The geometry pieces not yet analysed (with :attr:`defer_analysis`), in order."""
+        out, self._deferred = self._deferred, []
+        return out
 
     def _is_sleeper_passing(self, f: Finding, tolerance: float = 0.03) -> bool:
         """A periodic component at the support spacing of a discretely supported track:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import queue
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,7 @@ class Outputs:
     profile: Path | None = None
     criteria: AcceptanceCriteria = DEFAULT_CRITERIA  # for the grinding stretches
     rerun_flush_s: float | None = None  # live: hand series to Rerun at least this often
+    analysis_thread: bool = False  # live: analyse in a worker thread, publish geometry first
     grinding_gap_m: float = 10.0
 
 
@@ -129,12 +132,65 @@ class Session:
                             for c in cfg.channels}
         self._grinding_rows: list[GrindingRow] = []
         self.grinding: list[GrindingRow] = []
+        self._worker: threading.Thread | None = None
+        self._worker_error: BaseException | None = None
+        self._work: queue.Queue[tuple[int, Any] | None] = queue.Queue(maxsize=256)
+        self._analysed: queue.Queue[PushResult] = queue.Queue()
+        if outputs.analysis_thread:
+            self.pipeline.defer_analysis = True
+            self._worker = threading.Thread(target=self._analysis_worker,
+                                            name="corrmeas-analysis", daemon=True)
+            self._worker.start()
 
     def feed(self, frames: np.ndarray) -> PushResult:
         """Process one batch of raw frames."""
         res = self.pipeline.push(frames)
         self._sink(res)
+        if self._worker is not None:
+            for item in self.pipeline.take_deferred():
+                while True:  # bounded: a slow analysis holds the feeder back
+                    if self._worker_error is not None:
+                        raise self._worker_error
+                    try:
+                        self._work.put(item, timeout=0.5)
+                        break
+                    except queue.Full:
+                        continue
+            self._drain()
         return res
+
+    def _analysis_worker(self) -> None:
+        """Live: analyse the geometry pieces in order, off the publishing thread."""
+        while True:
+            item = self._work.get()
+            if item is None:
+                return
+            res = PushResult()
+            try:
+                self.pipeline.analyse(*item, res)
+            except BaseException as err:  # surfaced by close(), never lost
+                self._worker_error = err
+                return
+            self._analysed.put(res)
+
+    def _drain(self) -> None:
+        """Sink what the analysis worker has finished (in the feeding thread)."""
+        while True:
+            try:
+                res = self._analysed.get_nowait()
+            except queue.Empty:
+                return
+            self._sink(res)
+
+    def _stop_worker(self) -> None:
+        if self._worker is None:
+            return
+        self._work.put(None)
+        self._worker.join()
+        self._worker = None
+        self._drain()
+        if self._worker_error is not None:
+            raise self._worker_error
 
     def _sink(self, res: PushResult) -> None:
         if res.geometry:
@@ -194,6 +250,7 @@ class Session:
 
     def close(self, *, damage: str | None = None) -> Summary:
         """End of input: finish processing, close sinks, write the report."""
+        self._stop_worker()
         self._sink(self.pipeline.finish())
         for acc in self._acceptance.values():
             for result in acc.finish():
