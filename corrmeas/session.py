@@ -62,6 +62,9 @@ class Summary:
     speed_ms: dict[str, float] = field(default_factory=dict)
     distance_m: float = 0.0
     damage: str | None = None
+    findings: dict[str, int] = field(default_factory=dict)  # count per kind
+    grinding_stretches: int = 0
+    grinding_m: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -75,6 +78,8 @@ class Summary:
             "speed_ms": self.speed_ms,
             "distance_m": self.distance_m,
             "damage": self.damage,
+            "findings": self.findings,
+            "grinding": {"stretches": self.grinding_stretches, "length_m": self.grinding_m},
         }
 
     def paragraph(self) -> str:
@@ -87,6 +92,12 @@ class Summary:
         text = (f"{self.source}: {self.distance_m:.1f} m analysed at {speeds}; "
                 f"{self.frames_in} frames in, {self.frames_decoded} decoded, "
                 f"{self.frames_not_analysed} not analysed; irregularities: {irr_text}.")
+        found = ", ".join(f"{k} {v}" for k, v in sorted(self.findings.items())) or "none"
+        text += f" Findings: {found}."
+        if self.grinding_stretches:
+            text += (f" To grind: {self.grinding_stretches} stretch(es), "
+                     f"{self.grinding_m:.1f} m (criteria grassie-rms; `corrmeas report` for "
+                     "the list).")
         if self.damage:
             text += f" Damage: {self.damage}."
         return text
@@ -256,6 +267,12 @@ class Session:
             for result in acc.finish():
                 self._grinding_rows += rows_from_acceptance(result)
         self.grinding = merge_rows(self._grinding_rows, self.outputs.grinding_gap_m)
+        kinds: dict[str, int] = {}
+        for _, f in self.findings:
+            kinds[f.kind] = kinds.get(f.kind, 0) + 1
+        self.summary.findings = kinds
+        self.summary.grinding_stretches = len(self.grinding)
+        self.summary.grinding_m = sum(abs(r.end_m - r.start_m) for r in self.grinding)
         p = self.pipeline
         s = self.summary
         s.frames_in = p.decoder.frames_in
