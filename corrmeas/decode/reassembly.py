@@ -125,6 +125,14 @@ class Reassembler:
 
     def _declare_gap(self, out: list[SampleRun]) -> None:
         assert self.next_index is not None
+        for idx in [k for k in self._pending if k < self.next_index]:
+            # overtaken by frames emitted since it came: it overlaps their samples (a
+            # SampleIndex off the channel's frame grid, i.e. corrupt)
+            del self._pending[idx]
+            self.log.add(Irregularity("duplicate", self.channel, idx, 1,
+                                      "overlaps samples already emitted"))
+        if not self._pending:
+            return
         first = min(self._pending)
         gap = first - self.next_index
         lost_frames = -(-gap // self.n)

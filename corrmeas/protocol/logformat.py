@@ -843,6 +843,11 @@ class Run:
                             batch = _decode_batch(rec, ours, pos)
                             if batch is None:
                                 continue
+                            if rec.sequence != batches & 0xFFFFFFFF:  # one was skipped
+                                raise _DamageFoundError(
+                                    pos, f"batch {rec.sequence} where batch "
+                                    f"{batches & 0xFFFFFFFF} was due: a record before this "
+                                    "offset is damaged")
                             batches += 1
                             frames += batch.size
                             yield batch

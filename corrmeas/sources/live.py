@@ -9,7 +9,14 @@ never affected. The recorder flushes a chunk at least every second, also on a qu
 bus, so a power cut loses at most about a second.
 
 A bus error (interface down, controller error) is counted and the receiver keeps
-trying; with a ``bus_factory`` it reopens the bus after ``reopen_after_s``.
+trying; with a ``bus_factory`` it reopens the bus after ``reopen_after_s``. The recorder
+keeps flushing while the bus is failing. Error frames (the controller's notifications,
+not data) are counted, not recorded.
+
+A frame the run format cannot hold as it came (a length that is no CAN FD data length,
+which only a software bus can deliver) is recorded with its length rounded up to the
+next CAN FD length, as a controller would put it on the wire, and counted
+(``frames_padded``): one odd frame never costs the recording of its batch.
 """
 
 from __future__ import annotations
@@ -18,13 +25,17 @@ import contextlib
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from corrmeas.protocol.logformat import RunWriter, frames_from_messages
+from corrmeas.protocol.logformat import FRAME_DTYPE, RunWriter, frames_from_messages
+
+_FD_LENGTHS = np.array([*range(9), 12, 16, 20, 24, 32, 48, 64])
+_MAX_MESSAGES = 20
 
 
 @dataclass
@@ -38,8 +49,17 @@ class CaptureStats:
     dropped_batches: int = 0
     bus_errors: int = 0
     reopens: int = 0
+    error_frames: int = 0
+    frames_padded: int = 0  # recorded with the length rounded up to a CAN FD length
+    frames_unrecordable: int = 0  # more than 64 data bytes: no CAN frame, not recorded
     error_messages: list[str] = field(default_factory=list)
-    arrival_s: list[float] = field(default_factory=list)  # wall time of each queued batch
+    # wall time of each queued batch (the latest 100 000: bounded on a 24 h run)
+    arrival_s: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+
+    def note(self, text: str) -> None:
+        """Keep an error message (the first few only)."""
+        if len(self.error_messages) < _MAX_MESSAGES:
+            self.error_messages.append(text)
 
 
 class LiveCapture:
@@ -86,9 +106,36 @@ class LiveCapture:
         self._stop.set()
         self._thread.join(timeout_s)
 
+    def _frames(self, msgs: list[Any]) -> np.ndarray:
+        try:
+            frames = frames_from_messages(msgs)
+        except (ValueError, OverflowError):  # a message no CAN bus can carry (> 64 bytes)
+            parts = []
+            for m in msgs:
+                with contextlib.suppress(ValueError, OverflowError):
+                    parts.append(frames_from_messages([m]))
+            self.stats.frames_unrecordable += len(msgs) - len(parts)
+            self.stats.note(f"{len(msgs) - len(parts)} messages no CAN frame can hold")
+            frames = np.concatenate(parts) if parts else np.zeros(0, FRAME_DTYPE)
+        ext = (frames["flags"] & 0x08) != 0
+        no_id = frames["arbitration_id"] >= np.where(ext, 1 << 29, 1 << 11)
+        if no_id.any():  # an identifier no CAN bus can carry
+            self.stats.frames_unrecordable += int(no_id.sum())
+            self.stats.note(f"{int(no_id.sum())} messages with an identifier out of range")
+            frames = frames[~no_id]
+        frames["timestamp_ns"] = np.maximum(frames["timestamp_ns"], 0)
+        odd = ~np.isin(frames["length"], _FD_LENGTHS)
+        if odd.any():
+            frames["length"][odd] = _FD_LENGTHS[np.searchsorted(_FD_LENGTHS,
+                                                                frames["length"][odd])]
+            self.stats.frames_padded += int(odd.sum())
+            self.stats.note(f"{int(odd.sum())} frames with a length that is no CAN FD "
+                            "length, recorded padded to the next one")
+        return frames
+
     def _hand_on(self, msgs: list[Any]) -> None:
-        frames = frames_from_messages(msgs)
-        self.stats.frames_received += frames.size
+        frames = self._frames(msgs) if msgs else np.zeros(0, FRAME_DTYPE)
+        self.stats.frames_received += len(msgs)
         if self.recorder is not None:
             self.recorder.add_batch(frames)
             self.stats.frames_recorded += frames.size
@@ -111,17 +158,24 @@ class LiveCapture:
                     failing_since = None
                 except Exception as err:  # python-can raises CanError subclasses and OSError
                     self.stats.bus_errors += 1
-                    if len(self.stats.error_messages) < 20:
-                        self.stats.error_messages.append(f"{type(err).__name__}: {err}")
+                    self.stats.note(f"{type(err).__name__}: {err}")
                     now = time.monotonic()
                     failing_since = failing_since or now
                     if self.bus_factory is not None and now - failing_since > self.reopen_after_s:
                         self._reopen()
                         failing_since = None
+                    if msgs:  # what arrived before the failure is recorded now
+                        self._hand_on(msgs)
+                        msgs = []
+                    if self.recorder is not None:
+                        self.recorder.flush_if_due()
                     time.sleep(0.05)
                     continue
                 now = time.monotonic()
-                if msg is not None and not msg.is_error_frame:
+                if msg is not None and msg.is_error_frame:
+                    self.stats.error_frames += 1
+                    msg = None
+                if msg is not None:
                     if not msgs:
                         first = now
                     msgs.append(msg)
@@ -147,7 +201,7 @@ class LiveCapture:
             self.bus = self.bus_factory()
             self.stats.reopens += 1
         except Exception as err:
-            self.stats.error_messages.append(f"reopen failed: {err}")
+            self.stats.note(f"reopen failed: {err}")
 
     def batches(self, poll_s: float = 0.2) -> Iterator[np.ndarray]:
         """Consumer side: batches until the capture has stopped and the queue is drained.
