@@ -78,7 +78,15 @@ def _rerun_target(args: argparse.Namespace, default_rrd: Path | None) -> RerunTa
     if args.connect:
         return RerunTarget(connect=args.connect)
     if args.serve is not None:
-        host, _, port = args.serve.rpartition(":") if ":" in args.serve else (args.serve, "", "")
+        value = args.serve
+        if value.isdigit():  # --serve PORT
+            host, port = "", value
+        elif ":" in value:  # --serve HOST:PORT
+            host, _, port = value.rpartition(":")
+        else:  # --serve HOST
+            host, port = value, ""
+        if port and not (port.isdigit() and 0 < int(port) < 65536):
+            raise ConfigError(f"--serve {value}: the port must be a number 1–65535")
         return RerunTarget(serve=True, bind=host or "127.0.0.1", port=int(port or 9876))
     rrd = Path(args.rrd) if args.rrd else default_rrd
     return RerunTarget(rrd=rrd) if rrd is not None else None

@@ -309,6 +309,7 @@ class Pipeline:
         # live: geometry is published before it is analysed (Session runs the analysis
         # in a worker thread); replay analyses inline
         self.defer_analysis = False
+        self._gaps_logged = 0
         self._deferred: list[tuple[int, DistanceGrid]] = []
         self.gps: list[GpsFixes] = []
         self.gps_track: list[tuple[float, float, float]] = []  # (chainage, lat, lon)
@@ -328,7 +329,16 @@ class Pipeline:
             self.gps.append(dec.gps)
         for run in dec.runs:
             self.chains[run.channel].add(run)
+        self._log_odometer_gaps()
         return self._advance(final=False)
+
+    def _log_odometer_gaps(self) -> None:
+        """Each odometer gap as an irregularity as soon as the tracker has found it (so it
+        is placed on the timeline like the others)."""
+        for a, b in self.tracker.gaps[self._gaps_logged:]:
+            secs = (b - a) / self.cfg.daq.sample_rate_hz
+            self.log.add(Irregularity("odometer_gap", None, a, 1, f"no odometer for {secs:.2f} s"))
+        self._gaps_logged = len(self.tracker.gaps)
 
     def finish(self) -> PushResult:
         """End of input: flush the decoder and process everything that is left."""
@@ -340,6 +350,7 @@ class Pipeline:
             self.gps.append(dec.gps)
         for run in dec.runs:
             self.chains[run.channel].add(run)
+        self._log_odometer_gaps()
         res = self._advance(final=True)
         for ch, grid in self.take_deferred():  # the analysis worker has stopped by now
             self.analyse(ch, grid, res)
@@ -352,9 +363,6 @@ class Pipeline:
                 target = res.sleeper_passing if self._is_sleeper_passing(f) else res.findings
                 target.append((ch, f))
             res.wheel[ch] = result.wheel
-        for a, b in self.tracker.gaps:
-            secs = (b - a) / self.cfg.daq.sample_rate_hz
-            self.log.add(Irregularity("odometer_gap", None, a, 1, f"no odometer for {secs:.2f} s"))
         return res
 
     def _advance(self, final: bool) -> PushResult:
@@ -411,7 +419,19 @@ class Pipeline:
         return abs(f.dominant_wavelength_m / model.sleeper_spacing_m - 1.0) < tolerance
 
     def _chainage(self, sample_index: NDArray[np.int64], final: bool) -> NDArray[np.float64]:
+        """Chainage of events. Inside an odometer gap there is no measured position: an
+        event there is placed by linear interpolation between the latches either side
+        of the gap (only events; geometry there stays missing)."""
         d, _ = self.tracker.positions(sample_index, end_of_input=final)
+        blind = np.isnan(d)
+        if blind.any():
+            for a, b in self.tracker.gaps:
+                sel = blind & (sample_index > a) & (sample_index < b)
+                if not sel.any():
+                    continue
+                ends, _ = self.tracker.positions(np.array([a, b], np.int64), end_of_input=final)
+                if np.isfinite(ends).all():
+                    d[sel] = ends[0] + (ends[1] - ends[0]) * (sample_index[sel] - a) / (b - a)
         return self.cfg.run.start_chainage_m + self.cfg.run.sign * d
 
     def _place(self, until: int | None, final: bool) -> None:

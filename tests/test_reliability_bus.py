@@ -176,23 +176,21 @@ def chainage_of(sample_index: int) -> float:
 
 def assert_events_placed(pipeline: Pipeline, events, spans=(), skip=("odometer_gap",),
                          strict=False, late=()) -> None:
-    """Each expected event is logged at its chainage. Where the odometer was silent too
-    (``spans`` without settling), or for an event found long after it happened (``late``:
-    the pipeline may have dropped those odometer latches by then), it must be logged,
-    with a chainage or NaN, unless ``strict``."""
+    """Each expected event is logged at its chainage (where the odometer was silent too,
+    ``spans`` without settling, interpolated across the gap). For an event found long
+    after it happened (``late``: the pipeline may have dropped those odometer latches by
+    then) it must be logged, with a chainage or NaN, unless ``strict``."""
     placed = pipeline.event_chainage
     for kind, ch, idx in [*events, *late]:
         if kind in skip:
             continue
         mine = [c for c, e in placed if e.kind == kind and (ch is None or e.channel == ch)]
-        blind = any(not s.settle and s.first <= idx < s.end for s in spans)
         if (kind, ch, idx) in late and not strict:
             assert any(np.isnan(c) or abs(c - chainage_of(idx)) < TOL_CHAINAGE_M
                        for c in mine), f"no {kind} (ch {ch}) logged at {idx}"
             continue
-        if blind and not strict:
-            assert any(np.isnan(c) for c in mine), f"no {kind} (ch {ch}) logged at {idx}"
-            continue
+        # inside an odometer gap (``blind``) the pipeline places events by interpolating
+        # between the latches either side: they must be near their true chainage too
         want = chainage_of(idx)
         near = [c for c in mine if abs(c - want) < TOL_CHAINAGE_M]
         assert near, f"no {kind} (ch {ch}) placed near {want:.2f} m"
@@ -229,10 +227,6 @@ def test_fault_is_counted_placed_survived_and_every_frame_recorded(kind, tmp_pat
             assert span.end - span.first - 2 <= more <= span.end - span.first + 2
 
 
-@pytest.mark.xfail(strict=True, reason="corrmeas/pipeline.py: Pipeline.finish() logs the "
-                   "odometer gaps only at the end, after its last _place() and after the "
-                   "latches were trimmed, so they never get a chainage (not in the .rrd); "
-                   "log each gap in push() when the tracker finds it")
 def test_odometer_gap_is_placed_at_its_chainage():
     f = faults.inject("odometer_stops")
     p = Pipeline(CFG)
@@ -242,10 +236,6 @@ def test_odometer_gap_is_placed_at_its_chainage():
     assert_events_placed(p, f.events, skip=())
 
 
-@pytest.mark.xfail(strict=True, reason="corrmeas/dsp/distance.py: OdometerTracker.trim() "
-                   "ignores keep_s and drops the latches as soon as the samples are placed, "
-                   "so an event found a second later (a channel silent, the gap it leaves) "
-                   "gets no chainage")
 def test_late_found_events_are_placed():
     f = faults.inject("channel_stops")
     p = Pipeline(CFG)
@@ -255,9 +245,6 @@ def test_late_found_events_are_placed():
     assert_events_placed(p, f.events, f.missing, strict=True, late=f.late)
 
 
-@pytest.mark.xfail(strict=True, reason="corrmeas/pipeline.py: _place() asks the odometer for "
-                   "the position of an event inside an odometer gap and gets NaN; the event "
-                   "is then left out of the .rrd (it could be placed at the gap's edge)")
 def test_loss_inside_an_odometer_gap_is_placed_at_its_edge():
     f = faults.inject("lost_burst")
     p = Pipeline(CFG)
@@ -534,10 +521,6 @@ def test_nothing_listens_unless_asked(tmp_path, vehicle):
         proc.wait()
 
 
-_BIND_BUG = ("corrmeas/sinks/rerun_sink.py: RerunTarget.bind is ignored; "
-             "RecordingStream.serve_grpc() (rerun 0.41) binds 0.0.0.0. Fix: "
-             "rec.set_sinks(rr.GrpcServerSink(bind_ip=target.bind, grpc_port=target.port))")
-
 
 def _serving(tmp_path, vehicle, serve_arg):
     proc = _live_process(tmp_path, vehicle, ["--serve", serve_arg])
@@ -550,14 +533,11 @@ def _serving(tmp_path, vehicle, serve_arg):
         proc.wait()
 
 
-@pytest.mark.xfail(strict=True, reason=_BIND_BUG)
 def test_serve_binds_the_address_given(tmp_path, vehicle):
     port = _free_port()
     assert _serving(tmp_path, vehicle, f"127.0.0.1:{port}") == [("0100007F", port)]
 
 
-@pytest.mark.xfail(strict=True, reason=_BIND_BUG + "; and corrmeas/cli.py _rerun_target "
-                   "takes '--serve PORT' for a host (it serves on 9876)")
 def test_serve_without_an_address_binds_loopback(tmp_path, vehicle):
     port = _free_port()
     assert _serving(tmp_path, vehicle, str(port)) == [("0100007F", port)]

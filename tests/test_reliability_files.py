@@ -419,11 +419,6 @@ def test_an_odometer_counting_down_is_bad_payload_and_a_gap_not_kilometres(tmp_p
     assert peak < 400
 
 
-@pytest.mark.xfail(strict=True, reason="corrmeas/dsp/distance.py: resample_to_distance() "
-                   "clamps only the first stretch of a call to start_index; a forward stretch "
-                   "after reversing, in the same call, starts behind the last one and the "
-                   "analysis aborts the replay (exit 2: 'chunks must be consecutive'). Fix: "
-                   "start_index = j1 + 1 after each stretch")
 def test_reversing_gives_no_geometry_while_reversing(tmp_path, capsys):
     n = int(6 * FS)
     fr = _frames_at(np.full(n, 10.0))

@@ -11,6 +11,7 @@ until every view has drawn or a deadline passes. The whole-viewer PNG is kept in
 ``build/test-artifacts/viewer-tram-urban.png`` (or ``$CORRMEAS_TEST_ARTIFACTS``).
 """
 
+import contextlib
 import io
 import os
 import shutil
@@ -94,11 +95,15 @@ def viewer(tmp_path_factory):
                 time.sleep(0.3)
         yield client
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
+        # the `rerun` wrapper and the viewer binary it starts share the process group;
+        # the headless binary outlives a SIGTERM to the group, so it is killed
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(3)
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
 
 
 @pytest.fixture(scope="module")

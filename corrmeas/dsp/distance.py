@@ -162,6 +162,7 @@ def resample_to_distance(
         if j1 < j0:
             continue
         xq = np.arange(j0, j1 + 1) * dx_m
+        start_index = j1 + 1  # a later stretch (after reversing) continues after this one
         out.append(
             DistanceGrid(
                 dx_m=dx_m,
@@ -307,11 +308,13 @@ class OdometerTracker:
         return hit
 
     def trim(self, before_sample_index: int) -> None:
-        """Forget latches no longer needed for sample indices >= ``before_sample_index``."""
+        """Forget latches no longer needed for sample indices >= ``before_sample_index``,
+        keeping ``keep_s`` more: an event found a little later (a channel that went
+        silent, the gap it leaves) can still be given its chainage."""
         if self._window is None:
             return
         margin = self._window + 2
-        idx = int(np.searchsorted(self._si, before_sample_index)) - margin
+        idx = int(np.searchsorted(self._si, before_sample_index - self.keep)) - margin
         idx = min(idx, self._si.size - margin)
         if idx > 0:
             self._si = self._si[idx:]

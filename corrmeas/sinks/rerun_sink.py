@@ -77,7 +77,9 @@ class RerunSink:
         elif target.connect is not None:
             self.rec.connect_grpc(target.connect)
         elif target.serve:
-            self.rec.serve_grpc(grpc_port=target.port, server_memory_limit="25%")
+            # serve_grpc() would bind every interface: the sink binds what was asked
+            self.rec.set_sinks(rr.GrpcServerSink(bind_ip=target.bind, port=target.port,
+                                                 server_memory_limit="25%"))
         self.rec.send_recording_name(recording_name)
         self.rails = list(rails)
         self.band_names = list(band_names)
