@@ -12,6 +12,7 @@ import json
 import math
 import queue
 import threading
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import numpy as np
 
 from corrmeas import __version__
 from corrmeas.analysis import Finding, Spectrogram
+from corrmeas.analysis.findings import RowStore
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
 from corrmeas.reporting.grinding import GrindingRow, merge_rows, rows_from_acceptance
@@ -134,9 +136,9 @@ class Session:
         self.sleeper_passing: list[tuple[int, Finding]] = []
         first_axle = min(c.axle for c in cfg.channels)
         self._spectrum_channels = {c.index for c in cfg.channels if c.axle == first_axle}
-        # the spectrogram's columns, compact (not the sections: memory must not grow with
-        # the run by more than these levels): channel -> (mid path m, chainage m, levels)
-        self._spectro: dict[int, tuple[list[float], list[float], list[np.ndarray]]] = {}
+        # the spectrogram's columns, compact and on disk (not the sections: they grow
+        # with the run): channel -> (mid path m, chainage m, levels dB rows)
+        self._spectro: dict[int, tuple[array[float], array[float], RowStore]] = {}
         self._spectro_wavelength: dict[int, np.ndarray] = {}
         self._acceptance = {c.index: StreamingAcceptance(outputs.criteria, rail=c.rail,
                                                          channel=c.index)
@@ -212,10 +214,12 @@ class Session:
         self.sleeper_passing += res.sleeper_passing
         for ch, sec in res.sections:
             if sec.valid:
-                mid, chain, lev = self._spectro.setdefault(ch, ([], [], []))
+                if ch not in self._spectro:
+                    self._spectro[ch] = (array("d"), array("d"), RowStore(sec.level_db.size))
+                mid, chain, lev = self._spectro[ch]
                 mid.append(0.5 * (sec.path_start_m + sec.path_end_m))
                 chain.append(sec.chainage_m)
-                lev.append(np.asarray(sec.level_db, np.float32))
+                lev.append(sec.level_db)
                 self._spectro_wavelength.setdefault(ch, np.asarray(sec.level_wavelength_m))
         for ch, trace in res.bands:
             for result in self._acceptance[ch].push(trace):
@@ -330,7 +334,7 @@ class Session:
             if c.index in self._spectro:
                 mid, chain, lev = self._spectro[c.index]
                 sg = Spectrogram(np.array(mid), np.array(chain),
-                                 self._spectro_wavelength[c.index], np.vstack(lev))
+                                 self._spectro_wavelength[c.index], lev.array())
                 self.rerun.spectrogram(c.index, c.rail, sg.level_db.T, sg.wavelength_m)
         track = self.pipeline.gps_track
         if track and fnd:

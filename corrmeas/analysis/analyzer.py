@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -299,8 +300,9 @@ class Analyzer:
                    else max_order(self.circumference_m, self.settings))
         self._wheel_power = RowStore(n_wheel)
         self._wheel_back = RowStore(n_wheel)
-        self._wheel_starts: list[int] = []
-        self._wheel_speed: list[float | None] = []
+        # compact (8 bytes per section, not a Python object): they grow with the run
+        self._wheel_starts = array("q")
+        self._wheel_speed = array("d")  # NaN: no speed
         self._has_speed = False
         self._finished = False
         self._levels = third_octave_bands(
@@ -369,7 +371,9 @@ class Analyzer:
             [d for d, f in zip(dips, flags.tolist(), strict=True) if not f], grid, s
         )
         if self.circumference_m is not None:
-            evidence = WheelEvidence(np.array(self._wheel_starts, dtype=np.intp), self._wheel_speed)
+            evidence = WheelEvidence(
+                np.array(self._wheel_starts, dtype=np.intp),
+                [None if math.isnan(v) else v for v in self._wheel_speed])
             findings += wheel_findings(ctx, evidence, flat, grid, plan.sec, s)
         findings = attribute_wheel_harmonics(findings, self.circumference_m, s)
         findings.sort(key=lambda f: (f.start_m, f.end_m, f.kind))
@@ -591,7 +595,7 @@ class Analyzer:
                 self._wheel_power.append(wheel_pw[i])
                 self._wheel_back.append(wheel_bg[i])
                 self._wheel_starts.append(start)
-                self._wheel_speed.append(speed)
+                self._wheel_speed.append(math.nan if speed is None else speed)
             self._add_candidates(blk, index, start, peaks[i], speed, wheel_row)
             kd = float(k_dom[i])
             out.append(
@@ -658,7 +662,7 @@ class Analyzer:
             self._wheel_power.append(pw)
             self._wheel_back.append(bg)
             self._wheel_starts.append(start)
-            self._wheel_speed.append(speed)
+            self._wheel_speed.append(math.nan if speed is None else speed)
         peaks, best_lam, best_conc = spectral_peaks(psd, s.bands, s, present_k, present_p)
         self._add_candidates(blk, index, start, peaks, speed, row)
         return self._summary(
