@@ -227,11 +227,20 @@ def _cmd_live(args: argparse.Namespace) -> int:
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}")
     capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args)).start()
 
-    def _term(_signo: int, _frame: object) -> None:
-        raise KeyboardInterrupt
+    # SIGTERM / Ctrl-C ask for a stop: the batch in hand is finished, what is queued is
+    # still processed, the files are closed. (Raising inside Session.feed would leave a
+    # batch half decoded.) A second signal stops at once.
+    stop_requested = threading.Event()
 
+    def _stop(_signo: int, _frame: object) -> None:
+        if stop_requested.is_set():
+            raise KeyboardInterrupt
+        stop_requested.set()
+
+    previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _term)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            previous[sig] = signal.signal(sig, _stop)
     t_start = time.monotonic()
     stopping = False
     try:
@@ -240,7 +249,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
                 session.feed(batch)
             now = time.monotonic()
             if not stopping and (
-                (args.duration and now - t_start >= args.duration)
+                stop_requested.is_set()
+                or (args.duration and now - t_start >= args.duration)
                 or (args.idle_timeout and now - capture.last_frame_wall_s >= args.idle_timeout)
             ):
                 stopping = True
@@ -257,6 +267,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
             capture.bus.shutdown()
         if recorder is not None:
             recorder.close()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     st = capture.stats
     print(f"received {st.frames_received} frames, recorded {st.frames_recorded}, "
           f"not analysed (overload) {st.dropped_frames}, bus errors {st.bus_errors}")

@@ -94,3 +94,38 @@ def test_kill_9_leaves_a_replayable_recording_missing_at_most_the_last_second(tm
     assert s["frames"]["in"] == got.size
     assert s["damage"]
     assert s["distance_m"] > 0.8 * faults.SPEED_MS * seconds * got.size / frames.size
+
+
+def test_sigterm_mid_run_finishes_the_batch_in_hand_and_closes_cleanly(tmp_path):
+    """SIGTERM (and Ctrl-C) ask for a stop: the batch being processed is finished, what is
+    queued is processed, the files are closed — every recorded frame is also decoded (a
+    signal raised inside the processing used to leave a batch half decoded)."""
+    vehicle = tmp_path / "vehicle.toml"
+    vehicle.write_text(CFG_TEXT)
+    run, progress, report = tmp_path / "run.mcap", tmp_path / "progress", tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [sys.executable, str(CHILD), "8.0", str(progress), "--", "live",
+         "--interface", "virtual", "--channel", "term", "--vehicle", str(vehicle),
+         "--record", str(run), "--rrd", str(tmp_path / "live.rrd"), "--report", str(report)],
+        cwd=tmp_path, env=_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        t0 = time.monotonic()
+        while not _progress(progress) or _progress(progress)[-1][1] - _progress(progress)[0][1] \
+                < 3.0:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() - t0 < 90, "the child did not get going"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert b"Traceback" not in err
+    loaded = load_run(run)
+    assert loaded.damage is None  # closed properly
+    s = json.loads(report.read_text())["summary"]
+    assert s["frames"]["in"] == loaded.frames.size > 1000
+    assert s["frames"]["decoded"] == s["frames"]["in"]
+    assert s["frames"]["not_analysed_overload"] == 0
