@@ -19,11 +19,10 @@ import numpy as np
 from corrmeas import __version__
 from corrmeas.errors import (
     EXIT_DAMAGED,
-    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
     ConfigError,
-    CorrmeasError,
+    run_command,
 )
 from corrmeas.reporting.cli import positive as positive_float
 
@@ -438,18 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``corrmeas`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except CorrmeasError as err:
-        print(f"corrmeas: error: {err}", file=sys.stderr)
-        return err.exit_code
-    except KeyboardInterrupt:
-        print("corrmeas: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except OSError as err:
-        print(f"corrmeas: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
-              file=sys.stderr)
-        return EXIT_USAGE
+    return run_command("corrmeas", lambda: args.func(args))
 
 
 if __name__ == "__main__":

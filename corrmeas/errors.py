@@ -15,6 +15,9 @@ code  meaning
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
+
 EXIT_OK = 0
 EXIT_DAMAGED = 1
 EXIT_USAGE = 2
@@ -47,3 +50,24 @@ class DamagedLogError(LogFormatError):
     """A recorded run is damaged; what precedes the damage was read."""
 
     exit_code = EXIT_DAMAGED
+
+
+def run_command(prog: str, command: Callable[[], int]) -> int:
+    """Run a console command, turning the project's errors into one line and an exit code.
+
+    ``CorrmeasError`` → its ``exit_code`` (1 damaged input, 2 unusable), ``OSError`` → 2,
+    ``KeyboardInterrupt`` → 130; the message is ``<prog>: error: …`` on stderr, never a
+    traceback. Shared by ``corrmeas`` and ``firmware-sim``.
+    """
+    try:
+        return int(command())
+    except CorrmeasError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except OSError as err:
+        print(f"{prog}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return EXIT_USAGE

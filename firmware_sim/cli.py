@@ -23,7 +23,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from corrmeas.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, ConfigError, CorrmeasError
+from corrmeas.errors import (
+    EXIT_OK,
+    EXIT_USAGE,
+    ConfigError,
+    run_command,
+)
 from corrmeas.protocol import dbc
 from firmware_sim import __version__
 from firmware_sim.scenario import Scenario, example, list_examples, load_scenario
@@ -190,18 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``firmware-sim`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except CorrmeasError as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return err.exit_code
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except OSError as err:
-        print(f"{PROG}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
-              file=sys.stderr)
-        return EXIT_USAGE
+    return run_command(PROG, lambda: args.func(args))
 
 
 if __name__ == "__main__":
