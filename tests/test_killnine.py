@@ -40,15 +40,15 @@ def _progress(path: Path) -> list[tuple[int, float]]:
     return [(int(n), float(t)) for n, t in rows if n and t]
 
 
-def test_kill_9_leaves_a_replayable_recording_missing_at_most_the_last_second(tmp_path):
+def _start_live(tmp_path: Path, channel: str, seconds: float, progress: Path,
+                live_args: list[str]) -> subprocess.Popen[bytes]:
+    """The child ``corrmeas live`` process, returned once it has sent 3 s of frames."""
     vehicle = tmp_path / "vehicle.toml"
     vehicle.write_text(CFG_TEXT)
-    run, progress = tmp_path / "run.mcap", tmp_path / "progress"
-    seconds = 8.0
     proc = subprocess.Popen(
         [sys.executable, str(CHILD), str(seconds), str(progress), "--", "live",
-         "--interface", "virtual", "--channel", "kill9", "--vehicle", str(vehicle),
-         "--record", str(run), "--rrd", str(tmp_path / "live.rrd"), "--no-filter"],
+         "--interface", "virtual", "--channel", channel, "--vehicle", str(vehicle),
+         "--rrd", str(tmp_path / "live.rrd"), *live_args],
         cwd=tmp_path, env=_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         t0 = time.monotonic()
@@ -57,6 +57,19 @@ def test_kill_9_leaves_a_replayable_recording_missing_at_most_the_last_second(tm
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() - t0 < 90, "the child did not get going"
             time.sleep(0.05)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc
+
+
+def test_kill_9_leaves_a_replayable_recording_missing_at_most_the_last_second(tmp_path):
+    run, progress = tmp_path / "run.mcap", tmp_path / "progress"
+    seconds = 8.0
+    proc = _start_live(tmp_path, "kill9", seconds, progress,
+                       ["--record", str(run), "--no-filter"])
+    try:
         proc.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
         proc.wait(10)
@@ -100,21 +113,10 @@ def test_sigterm_mid_run_finishes_the_batch_in_hand_and_closes_cleanly(tmp_path)
     """SIGTERM (and Ctrl-C) ask for a stop: the batch being processed is finished, what is
     queued is processed, the files are closed — every recorded frame is also decoded (a
     signal raised inside the processing used to leave a batch half decoded)."""
-    vehicle = tmp_path / "vehicle.toml"
-    vehicle.write_text(CFG_TEXT)
     run, progress, report = tmp_path / "run.mcap", tmp_path / "progress", tmp_path / "r.json"
-    proc = subprocess.Popen(
-        [sys.executable, str(CHILD), "8.0", str(progress), "--", "live",
-         "--interface", "virtual", "--channel", "term", "--vehicle", str(vehicle),
-         "--record", str(run), "--rrd", str(tmp_path / "live.rrd"), "--report", str(report)],
-        cwd=tmp_path, env=_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = _start_live(tmp_path, "term", 8.0, progress,
+                       ["--record", str(run), "--report", str(report)])
     try:
-        t0 = time.monotonic()
-        while not _progress(progress) or _progress(progress)[-1][1] - _progress(progress)[0][1] \
-                < 3.0:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - t0 < 90, "the child did not get going"
-            time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)
         _out, err = proc.communicate(timeout=60)
     finally:
