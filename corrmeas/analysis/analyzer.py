@@ -591,11 +591,7 @@ class Analyzer:
             i = row_of[r]
             wheel_row = -1
             if wheel_pw is not None and wheel_bg is not None:
-                wheel_row = len(self._wheel_power)
-                self._wheel_power.append(wheel_pw[i])
-                self._wheel_back.append(wheel_bg[i])
-                self._wheel_starts.append(start)
-                self._wheel_speed.append(math.nan if speed is None else speed)
+                wheel_row = self._add_wheel_row(wheel_pw[i], wheel_bg[i], start, speed)
             self._add_candidates(blk, index, start, peaks[i], speed, wheel_row)
             kd = float(k_dom[i])
             out.append(
@@ -658,17 +654,23 @@ class Analyzer:
             present = pw > s.wheel_snr_min * bg
             present_k = np.arange(1, n_max + 1)[present] / self.circumference_m
             present_p = pw[present]
-            row = len(self._wheel_power)
-            self._wheel_power.append(pw)
-            self._wheel_back.append(bg)
-            self._wheel_starts.append(start)
-            self._wheel_speed.append(math.nan if speed is None else speed)
+            row = self._add_wheel_row(pw, bg, start, speed)
         peaks, best_lam, best_conc = spectral_peaks(psd, s.bands, s, present_k, present_p)
         self._add_candidates(blk, index, start, peaks, speed, row)
         return self._summary(
             index, start, frac, speed, True, 1.0 / k_dom if k_dom > 0 else math.nan,
             band_power, best_lam, best_conc, band_levels(psd, self._levels),
         )
+
+    def _add_wheel_row(self, power: FloatArray, background: FloatArray, start: int,
+                       speed: float | None) -> int:
+        """Keep one valid section's wheel line powers; its row in the wheel matrices."""
+        row = len(self._wheel_power)
+        self._wheel_power.append(power)
+        self._wheel_back.append(background)
+        self._wheel_starts.append(start)
+        self._wheel_speed.append(math.nan if speed is None else speed)
+        return row
 
     def _add_candidates(
         self,
