@@ -152,3 +152,36 @@ def test_chunked_equals_one_shot_with_partly_valid_sections(run):
         assert a.dominant_wavelength_m == b.dominant_wavelength_m or (
             np.isnan(a.dominant_wavelength_m) and np.isnan(b.dominant_wavelength_m)
         )
+
+
+def _rough_run(seed):
+    """Random roughness (many isolated spectral peaks) with corrugation patches, one of
+    them drifting in wavelength along its length."""
+    n = 400_000
+    rng = np.random.default_rng(seed)
+    h = sy.roughness(n, DX, 8e-6, rng)
+    h += sy.corrugation_patch(n, DX, 30.0, 90.0, 0.08, 25e-6)
+    x = np.arange(n) * DX
+    drift = (x > 200.0) & (x < 300.0)  # 60 → 66 mm over 100 m
+    lam = 0.060 * (1.0 + 0.1 * np.clip((x - 200.0) / 100.0, 0.0, 1.0))
+    h += np.where(drift, 15e-6 * np.sin(2 * np.pi * np.cumsum(DX / lam)), 0.0)
+    return Profile("left", DX, 0.0, 0.0, 1, h, np.ones(n, bool), np.full(n, 20.0))
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_envelopes_only_for_chainable_candidates(seed, monkeypatch):
+    """Skipping the envelopes of candidates that cannot chain changes no finding."""
+    p = _rough_run(seed)
+    lazy = Analyzer(wheel_circumference_m=C)
+    lazy.push(p)
+    res = lazy.finish()
+    skipped = sum(c.envelope is None for c in lazy._candidates)
+    assert lazy.envelopes_computed == len(lazy._candidates) - skipped
+    assert skipped >= 5  # the saving is real on rough rail
+    monkeypatch.setattr(Analyzer, "_chainable", lambda self, index, wavelength_m: True)
+    full = Analyzer(wheel_circumference_m=C)
+    full.push(p)
+    ref = full.finish()
+    assert full.envelopes_computed == len(full._candidates)
+    assert res.findings == ref.findings
+    assert [f.kind for f in res.findings].count("corrugation") >= 2

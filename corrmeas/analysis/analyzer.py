@@ -55,6 +55,7 @@ from corrmeas.analysis.findings import (
     DipCandidate,
     Envelope,
     EnvelopeStore,
+    StoredEnvelope,
     Finding,
     RowStore,
     SpectralPeak,
@@ -218,7 +219,10 @@ class _Plan:
             // 2
         )
         env_ctx = k_env + max(max(half_windows), round(longest / dx)) + 1
-        env_before = 2 * quarter + env_ctx
+        # a candidate's envelope reaches half a section before its section, and is
+        # computed once the next two sections are known (``_resolve``): up to one
+        # section after its block, so the block keeps one section more before it
+        env_before = 6 * quarter + env_ctx
         env_after = 6 * quarter + env_ctx
         dm = dip_margin(s, dx)
         nfft = fft_length(sec, s.zero_padding)
@@ -293,6 +297,11 @@ class Analyzer:
         self._borrowed = 0  # pending entries from this push whose heights are the caller's
         self._next_block = 0
         self._candidates: list[CorrugationCandidate] = []
+        # candidates whose neighbours (two sections either side) are not all known yet:
+        # (section, start, peak, speed, wheel row); and the peak wavelengths per section
+        self._waiting: list[tuple[int, int, SpectralPeak, float | None, int]] = []
+        self._wavelengths: dict[int, list[float]] = {}
+        self._envelopes_computed = 0
         self._envelopes = EnvelopeStore()  # on disk: memory does not grow with the run
         self._dips: list[DipCandidate] = []
         # per valid section, on disk (RowStore): the run's length does not grow memory
@@ -334,6 +343,7 @@ class Analyzer:
             traces.append(t)
             sections.extend(s)
             self._next_block += 1
+            self._resolve()
             self._trim()
         self._compact()
         return PushResult(self._concat(traces), tuple(sections))
@@ -353,6 +363,7 @@ class Analyzer:
             traces.append(t)
             sections.extend(secs)
             self._next_block += 1
+            self._resolve()
             self._trim()
         ctx: WheelContext | None = None
         lines: WheelLines | None = None
@@ -363,6 +374,7 @@ class Analyzer:
             assert P.shape[1] == n_max
             lines = wheel_lines(P, B, self.circumference_m, s)
             ctx = WheelContext(lines, P, B)
+        self._resolve(final=True)
         findings: list[Finding] = classify_corrugation(self._candidates, grid, plan.sec, ctx, s)
         dips = merge_dips(self._dips)
         flags = periodic_dips(dips, grid.dx_m, self.circumference_m, s)
@@ -592,7 +604,7 @@ class Analyzer:
             wheel_row = -1
             if wheel_pw is not None and wheel_bg is not None:
                 wheel_row = self._add_wheel_row(wheel_pw[i], wheel_bg[i], start, speed)
-            self._add_candidates(blk, index, start, peaks[i], speed, wheel_row)
+            self._add_candidates(index, start, peaks[i], speed, wheel_row)
             kd = float(k_dom[i])
             out.append(
                 self._summary(
@@ -656,7 +668,7 @@ class Analyzer:
             present_p = pw[present]
             row = self._add_wheel_row(pw, bg, start, speed)
         peaks, best_lam, best_conc = spectral_peaks(psd, s.bands, s, present_k, present_p)
-        self._add_candidates(blk, index, start, peaks, speed, row)
+        self._add_candidates(index, start, peaks, speed, row)
         return self._summary(
             index, start, frac, speed, True, 1.0 / k_dom if k_dom > 0 else math.nan,
             band_power, best_lam, best_conc, band_levels(psd, self._levels),
@@ -674,7 +686,6 @@ class Analyzer:
 
     def _add_candidates(
         self,
-        blk: _Block,
         index: int,
         start: int,
         peaks: list[SpectralPeak],
@@ -682,11 +693,61 @@ class Analyzer:
         wheel_row: int,
     ) -> None:
         for pk in peaks:
-            env = self._envelope(blk, start, 1.0 / pk.wavenumber_per_m, pk.band)
-            self._candidates.append(CorrugationCandidate(index, start, pk, self._envelopes.put(env),
-                                                         speed, wheel_row))
+            self._waiting.append((index, start, pk, speed, wheel_row))
+            self._wavelengths.setdefault(index, []).append(1.0 / pk.wavenumber_per_m)
 
-    def _envelope(self, blk: _Block, start: int, wavelength_m: float, band: int) -> Envelope:
+    @property
+    def envelopes_computed(self) -> int:
+        """Narrow-band envelopes computed so far (only for candidates that can chain)."""
+        return self._envelopes_computed
+
+    def _chainable(self, index: int, wavelength_m: float) -> bool:
+        """Whether a candidate can belong to a patch of ``min_sections`` > 1 sections.
+
+        :func:`~corrmeas.analysis.findings.classify_corrugation` joins a candidate to a
+        chain whose last member lies at most two sections before it and whose median
+        wavelength is within ``wavelength_tolerance_rel`` (tol) of its own. Adding a
+        member moves the median towards it, never past it, so consecutive members
+        differ by less than 2·tol/(1 − tol) in wavelength. A candidate with no other
+        peak within two sections and 4·tol of its wavelength can only stand alone,
+        and its envelope (the costly part of a candidate) is never read.
+        """
+        if self.settings.min_sections <= 1:
+            return True
+        r = 1.0 + 4.0 * self.settings.wavelength_tolerance_rel
+        for j in (index - 2, index - 1, index + 1, index + 2):
+            for lam in self._wavelengths.get(j, ()):
+                if wavelength_m <= r * lam and lam <= r * wavelength_m:
+                    return True
+        return False
+
+    def _resolve(self, final: bool = False) -> None:
+        """Give the waiting candidates whose neighbours are known their envelopes.
+
+        Run after each block (before its samples are dropped): the sections starting
+        before the next block are complete, so a candidate two sections before it is
+        decided. The result does not depend on the chunking: blocks are fixed.
+        """
+        plan = self._require_plan()
+        known = -(-(self._next_block * plan.block) // plan.hop)  # sections started so far
+        keep: list[tuple[int, int, SpectralPeak, float | None, int]] = []
+        for item in self._waiting:
+            index, start, pk, speed, wheel_row = item
+            if not final and index + 2 >= known:
+                keep.append(item)
+                continue
+            lam = 1.0 / pk.wavenumber_per_m
+            env: Envelope | StoredEnvelope | None = None
+            if self._chainable(index, lam):
+                env = self._envelopes.put(self._envelope(start, lam, pk.band))
+                self._envelopes_computed += 1
+            self._candidates.append(CorrugationCandidate(index, start, pk, env, speed, wheel_row))
+        self._waiting = keep
+        first = min((w[0] for w in keep), default=known) - 2
+        for j in [j for j in self._wavelengths if j < first]:
+            del self._wavelengths[j]
+
+    def _envelope(self, start: int, wavelength_m: float, band: int) -> Envelope:
         plan = self._require_plan()
         s = self.settings
         kern = analytic_kernel(
@@ -703,9 +764,10 @@ class Analyzer:
         margin = kern.size // 2 + max(w, smooth) + 1
         lo = first - margin
         hi = int(centres[-1]) + margin + 1
-        h, _, _ = blk.get(lo, hi)
+        h, v, _ = self._get(lo, hi)
+        bad = None if v.all() else np.concatenate(([0], np.cumsum(~v, dtype=np.int64)))
         ptp, rms, amp, ok_w, ok_a = narrow_envelope(
-            h, blk.bad_between(lo, hi), kern, w, smooth, margin, plan.step, centres.size
+            h, bad, kern, w, smooth, margin, plan.step, centres.size
         )
         return Envelope(first, plan.step, rms, ptp, amp, ok_w, ok_a)
 

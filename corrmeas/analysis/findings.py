@@ -619,8 +619,10 @@ class CorrugationCandidate:
     start : int
         Run sample where the section starts.
     peak : SpectralPeak
-    envelope : Envelope or StoredEnvelope
-        From half a section before to half a section after the section.
+    envelope : Envelope or StoredEnvelope or None
+        From half a section before to half a section after the section; None for a
+        candidate that cannot join a patch of more than one section (no peak of a
+        similar wavelength within two sections: :meth:`Analyzer._chainable`).
     speed_ms : float or None
         Mean speed over the section.
     wheel_row : int
@@ -630,7 +632,7 @@ class CorrugationCandidate:
     section: int
     start: int
     peak: SpectralPeak
-    envelope: Envelope | StoredEnvelope
+    envelope: Envelope | StoredEnvelope | None
     speed_ms: float | None
     wheel_row: int = -1
 
@@ -805,6 +807,8 @@ def _patch_findings(
     chain: list[CorrugationCandidate], grid: Grid, section_samples: int, settings: AnalysisSettings
 ) -> list[Finding]:
     env0 = chain[0].envelope
+    if env0 is None or any(c.envelope is None for c in chain):
+        raise RuntimeError("a chained corrugation candidate has no envelope (analyzer bug)")
     step = env0.step
     first = env0.first
     q = section_samples // 4 // step  # grid points per quarter section

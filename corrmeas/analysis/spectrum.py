@@ -21,6 +21,7 @@ from functools import cached_property, lru_cache
 from typing import NamedTuple
 
 import numpy as np
+import scipy.fft
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import windows
 
@@ -131,7 +132,7 @@ def periodogram(
     y = np.where(v, h - (hv.mean() + slope * (t - tm)), 0.0)
     w = _hann(n) * v
     s2 = float(np.sum(w * w))
-    X = np.fft.rfft(y * w, nfft)
+    X = scipy.fft.rfft(y * w, nfft, workers=1)
     dens = (np.abs(X) ** 2) * (2.0 * dx_m / s2)
     dens[0] *= 0.5
     if nfft % 2 == 0:
@@ -630,7 +631,6 @@ def section_spectra(height_m: FloatArray, grid: SectionGrid) -> SectionSpectra:
     mean = h.mean(axis=1)
     step = min(_FFT_ROWS, max(rows, 1))
     ybuf = np.empty((step, grid.n))
-    buf = np.empty((step, grid.nfft // 2 + 1), dtype=np.complex128)
     for r in range(0, rows, step):  # a few rows at a time, so that the buffers stay in cache
         m = min(step, rows - r)
         hc = h[r : r + m]
@@ -644,7 +644,7 @@ def section_spectra(height_m: FloatArray, grid: SectionGrid) -> SectionSpectra:
         y += mc
         np.subtract(hc, y, out=y)
         y *= grid.window
-        X = np.fft.rfft(y, grid.nfft, axis=-1, out=buf[:m])[:, : grid.lines]
+        X = scipy.fft.rfft(y, grid.nfft, axis=-1, workers=1)[:, : grid.lines]
         d = np.abs(X, out=dens[r : r + m])
         d *= d
         d *= scale

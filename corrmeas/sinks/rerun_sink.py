@@ -60,6 +60,44 @@ def decimate_extreme(values: NDArray[np.float64], step: int) -> tuple[NDArray[np
     return idx, blocks[np.arange(blocks.shape[0]), k]
 
 
+class _Arrow:
+    """An arrow array handed to ``rr.ComponentColumn`` as it is."""
+
+    def __init__(self, array: Any) -> None:
+        self._array = array
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def bar_values_column(values: NDArray[np.float64]) -> Any:
+    """Rows of bar-chart values as one ``BarChart:values`` column (one tensor per row).
+
+    rerun-sdk 0.41 has no batch of tensors (``BarChart.columns`` makes one 2-D tensor
+    of the rows), and one ``log`` call per row costs ~0.7 ms of conversion: the arrow
+    array is built here directly, of the type the SDK itself gives a 1-D bar chart.
+    """
+    import pyarrow as pa
+    import rerun as rr
+
+    rows = np.ascontiguousarray(values, dtype=np.float64)
+    n, k = rows.shape
+    t = rr.BarChart(np.zeros(1)).values.as_arrow_array().type
+    shape_t, names_t, union_t = (t.field(i).type for i in range(3))
+    shape = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)),
+                                     pa.array(np.full(n, k, np.uint64)), type=shape_t)
+    f64 = [union_t.field(i).name for i in range(union_t.num_fields)].index("F64")
+    children = [pa.nulls(0, union_t.field(i).type) for i in range(union_t.num_fields)]
+    children[f64] = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32) * k),
+                                             pa.array(rows.reshape(-1)),
+                                             type=union_t.field(f64).type)
+    buffer = pa.UnionArray.from_buffers(
+        union_t, n, [None, pa.py_buffer(np.full(n, union_t.type_codes[f64], np.int8)),
+                     pa.py_buffer(np.arange(n, dtype=np.int32))], children=children)
+    return _Arrow(pa.StructArray.from_arrays([shape, pa.nulls(n, names_t), buffer],
+                                             fields=[t.field(i) for i in range(3)]))
+
+
 class RerunSink:
     """Writes the run to a Rerun recording."""
 
@@ -93,6 +131,7 @@ class RerunSink:
         self.buffer_rows = buffer_rows
         self.flush_interval_s = flush_interval_s
         self._buf: dict[str, tuple[list[NDArray[np.int64]], list[NDArray[np.float64]]]] = {}
+        self._bars: dict[str, tuple[list[int], list[NDArray[np.float64]]]] = {}
         self._buffered = 0
         self._last_flush = time.monotonic()
         self._range: tuple[int, int] | None = None  # chainage_mm span logged so far
@@ -190,7 +229,14 @@ class RerunSink:
                     indexes=[rr.TimeColumn(TIMELINE, sequence=np.concatenate(seq))],
                     columns=rr.Scalars.columns(scalars=np.concatenate(val)),
                 )
+        for entity, (bseq, bval) in self._bars.items():
+            if bseq:
+                self.rec.send_columns(
+                    entity, indexes=[rr.TimeColumn(TIMELINE, sequence=np.array(bseq, np.int64))],
+                    columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(),
+                                                bar_values_column(np.stack(bval)))])
         self._buf.clear()
+        self._bars.clear()
         self._buffered = 0
         # wait for the SDK to write what was sent: its sink queue is unbounded, and a
         # replay produces faster than it encodes (measured: 60 M points grew the process
@@ -230,12 +276,16 @@ class RerunSink:
     def spectrum(self, ch: int, rail: str, chainage_m: float, levels_db: NDArray[np.float64],
                  wavelengths_m: NDArray[np.float64]) -> None:
         """One section's 1/3-octave spectrum as a bar chart at its chainage; the first
-        time for a channel also the ISO 3095 limit (static) beside it."""
+        time for a channel also the ISO 3095 limit (static) beside it.
+
+        The bars' abscissa, colour and width are static; the values are buffered and
+        sent in bulk with the series (:func:`bar_values_column`)."""
         from corrmeas.standards.iso3095 import iso3095_limit_db
 
         rr = self.rr
-        m = np.round(-10.0 * np.log10(np.asarray(wavelengths_m))).astype(np.int64)
+        entity = self._entity(ch, rail, "spectrum/level_db")
         if ch not in self._limit_logged:
+            m = np.round(-10.0 * np.log10(np.asarray(wavelengths_m))).astype(np.int64)
             self._limit_logged.add(ch)
             self._spectrum_channels.add(ch)
             lim = iso3095_limit_db(m)
@@ -243,11 +293,15 @@ class RerunSink:
             self.rec.log(self._entity(ch, rail, "spectrum/iso3095_limit_db"),
                          rr.BarChart(lim[ok], abscissa=m[ok].astype(np.float64),
                                      color=[230, 60, 60], widths=0.4), static=True)
-        self.rec.set_time(TIMELINE, sequence=round(chainage_m * 1000))
-        self.rec.log(self._entity(ch, rail, "spectrum/level_db"),
-                     rr.BarChart(np.nan_to_num(levels_db, nan=-40.0),
-                                 abscissa=m.astype(np.float64), color=[80, 160, 230],
-                                 widths=0.9))
+            # the fixed fields alone (0.41's BarChart.from_fields fails without values)
+            c, bc = rr.components, rr.BarChart
+            self.rec.log(entity, [
+                c.TensorDataBatch(m.astype(np.float64)).described(bc.descriptor_abscissa()),
+                c.ColorBatch([80, 160, 230]).described(bc.descriptor_color()),
+                c.LengthBatch([0.9]).described(bc.descriptor_widths())], static=True)
+        seq, val = self._bars.setdefault(entity, ([], []))
+        seq.append(round(chainage_m * 1000))
+        val.append(np.nan_to_num(np.asarray(levels_db, np.float64), nan=-40.0))
 
     def grinding(self, spans: Sequence[tuple[int, str, float, float, float, str]]) -> None:
         """Stretches to grind: (channel, rail, start_m, end_m, worst/limit, label) each."""

@@ -1,0 +1,46 @@
+"""The Rerun sink, read back from the .rrd it wrote (rerun.chunk.RrdReader)."""
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget  # noqa: E402
+
+
+def _chunks(path, entity):
+    return [c for c in RrdReader(str(path)).stream().to_chunks()
+            if str(c.entity_path) == entity]
+
+
+def test_spectrum_bars_sent_in_bulk_read_back(tmp_path, monkeypatch):
+    monkeypatch.setenv("RERUN_ANALYTICS", "off")
+    path = tmp_path / "s.rrd"
+    sink = RerunSink(RerunTarget(rrd=path), recording_name="t", rails=[(0, "left")])
+    wl = 10.0 ** (-np.arange(0, 21) / 10.0)  # 1 m … 10 mm: band numbers 0 … 20
+    rng = np.random.default_rng(3)
+    rows = rng.normal(0.0, 10.0, (7, wl.size))
+    rows[2, 5] = np.nan  # an empty band: drawn at −40 dB
+    for i, r in enumerate(rows):
+        sink.spectrum(0, "left", 1000.0 + 5.0 * i, r, wl)
+    sink.close()
+    chunks = _chunks(path, "/rail/left/ch0/spectrum/level_db")
+    static = [c.to_record_batch() for c in chunks if c.is_static]
+    temporal = [c.to_record_batch() for c in chunks if not c.is_static]
+    assert len(static) == 1
+    (ab,) = static[0].column("BarChart:abscissa")[0].as_py()  # one tensor per row
+    assert ab["shape"] == [21] and ab["buffer"] == list(np.arange(21.0))
+    got_t, got_v = [], []
+    for b in temporal:
+        got_t += b.column("chainage_mm").to_pylist()
+        for row in b.column("BarChart:values").to_pylist():
+            (tensor,) = row
+            assert tensor["shape"] == [21]
+            got_v.append(tensor["buffer"])
+    assert got_t == [1_000_000 + 5_000 * i for i in range(7)]
+    want = np.nan_to_num(rows, nan=-40.0)
+    np.testing.assert_array_equal(np.array(got_v), want)
+    # the ISO 3095 limit beside it, static, only where the standard defines it
+    lim = _chunks(path, "/rail/left/ch0/spectrum/iso3095_limit_db")
+    assert len(lim) == 1 and lim[0].is_static
