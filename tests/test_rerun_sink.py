@@ -30,7 +30,8 @@ def test_spectrum_bars_sent_in_bulk_read_back(tmp_path, monkeypatch):
     temporal = [c.to_record_batch() for c in chunks if not c.is_static]
     assert len(static) == 1
     (ab,) = static[0].column("BarChart:abscissa")[0].as_py()  # one tensor per row
-    assert ab["shape"] == [21] and ab["buffer"] == list(np.arange(21.0))
+    assert ab["shape"] == [21]
+    assert ab["buffer"] == list(np.arange(21.0))
     got_t, got_v = [], []
     for b in temporal:
         got_t += b.column("chainage_mm").to_pylist()
@@ -43,4 +44,5 @@ def test_spectrum_bars_sent_in_bulk_read_back(tmp_path, monkeypatch):
     np.testing.assert_array_equal(np.array(got_v), want)
     # the ISO 3095 limit beside it, static, only where the standard defines it
     lim = _chunks(path, "/rail/left/ch0/spectrum/iso3095_limit_db")
-    assert len(lim) == 1 and lim[0].is_static
+    assert len(lim) == 1
+    assert lim[0].is_static

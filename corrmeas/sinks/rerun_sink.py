@@ -82,7 +82,9 @@ def bar_values_column(values: NDArray[np.float64]) -> Any:
 
     rows = np.ascontiguousarray(values, dtype=np.float64)
     n, k = rows.shape
-    t = rr.BarChart(np.zeros(1)).values.as_arrow_array().type
+    proto = rr.BarChart(np.zeros(1)).values
+    assert proto is not None
+    t = proto.as_arrow_array().type
     shape_t, names_t, union_t = (t.field(i).type for i in range(3))
     shape = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)),
                                      pa.array(np.full(n, k, np.uint64)), type=shape_t)
