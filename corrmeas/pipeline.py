@@ -243,19 +243,28 @@ class _ChannelChain:
         chainage = cfg.run.start_chainage_m + cfg.run.sign * d
         lost = np.isnan(x)
         x0 = np.where(lost, 0.0, x)
-        codes = reg.codes(np.where(np.isnan(chainage), np.inf, chainage))
-        y = np.empty(x.size)
-        for k, fir in enumerate(self.firs):
-            yk = fir.push(x0)
-            sel = codes == k
-            y[sel] = yk[sel]
+        if len(self.firs) == 1:
+            y = self.firs[0].push(x0)
+        else:  # each model's filter where it is in force; the others only keep their history
+            codes = reg.codes(np.where(np.isnan(chainage), np.inf, chainage))
+            y = np.empty(x.size)
+            for k, fir in enumerate(self.firs):
+                sel = codes == k
+                if sel.any():
+                    y[sel] = fir.push(x0)[sel]
+                else:
+                    fir.advance(x0)
         # invalid: lost samples and the filter's settling time after them
-        last_bad = np.maximum.accumulate(np.where(lost, idx, -(10**18)))
-        last_bad = np.maximum(last_bad, self.bad_until - self.settle)
-        invalid = idx - last_bad < self.settle
         if lost.any():
+            last_bad = np.maximum.accumulate(np.where(lost, idx, -(10**18)))
+            last_bad = np.maximum(last_bad, self.bad_until - self.settle)
+            invalid = idx - last_bad < self.settle
             self.bad_until = max(self.bad_until, int(idx[lost][-1]) + self.settle)
-        g = np.where(invalid | unplaced, np.nan, y)
+        else:  # only the settling after an earlier loss or a restart
+            invalid = np.zeros(x.size, dtype=bool)
+            invalid[: max(0, min(x.size, self.bad_until - first))] = True
+        g = y
+        g[invalid | unplaced] = np.nan
         if self.carry is not None:
             d = np.concatenate([[self.carry[0]], d])
             v = np.concatenate([[self.carry[1]], v])

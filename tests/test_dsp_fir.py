@@ -30,6 +30,21 @@ def test_any_split_any_block_size_equals_whole_record(cuts, nfft):
     np.testing.assert_allclose(y, REF, rtol=0, atol=1e-10 * np.abs(REF).max())
 
 
+@settings(max_examples=40, deadline=None)
+@given(cuts=st.lists(st.integers(0, X.size), min_size=1, max_size=12), data=st.data())
+def test_advanced_stretches_leave_the_rest_exact(cuts, data):
+    """Pieces only advanced over (a track model not in force) do not disturb the others."""
+    f = StreamingFIR(H, nfft=2048)
+    edges = [0, *sorted(cuts), X.size]
+    for a, b in itertools.pairwise(edges):
+        if data.draw(st.booleans()):
+            np.testing.assert_allclose(f.push(X[a:b]), REF[a:b], rtol=0,
+                                       atol=1e-10 * np.abs(REF).max())
+        else:
+            f.advance(X[a:b])
+    assert f.samples_in == X.size
+
+
 def test_sample_by_sample_equals_whole_record():
     f = StreamingFIR(H[:50])
     x = X[:300]

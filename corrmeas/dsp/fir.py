@@ -72,6 +72,22 @@ class StreamingFIR:
             self._short[nf] = scipy.fft.rfft(self.h, nf)
         return self._short[nf]
 
+    def advance(self, x: ArrayLike) -> None:
+        """Take the next ``len(x)`` input samples without computing their output.
+
+        The history stays exact, so a later :meth:`push` returns what it would have
+        had every sample been pushed (a track model not in force over a stretch is
+        not filtered there, yet is ready when the stretch ends).
+        """
+        xa = np.asarray(x, dtype=float)
+        m1 = self._hist.size
+        if m1:
+            if xa.size >= m1:
+                self._hist = xa[xa.size - m1 :].copy()
+            else:
+                self._hist = np.concatenate([self._hist[xa.size :], xa])
+        self.samples_in += xa.size
+
     def push(self, x: ArrayLike) -> NDArray[np.float64]:
         """Filter the next ``len(x)`` input samples; returns as many output samples."""
         xa = np.asarray(x, dtype=float)
