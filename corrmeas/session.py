@@ -21,7 +21,7 @@ import numpy as np
 
 from corrmeas import __version__
 from corrmeas.analysis import Finding, Spectrogram
-from corrmeas.analysis.findings import RowStore
+from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
 from corrmeas.reporting.grinding import GrindingRow, merge_rows, rows_from_acceptance

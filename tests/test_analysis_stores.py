@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from corrmeas.analysis.findings import Envelope, EnvelopeStore, RowStore
+from corrmeas.analysis.findings import Envelope
+from corrmeas.analysis.stores import EnvelopeStore, RowStore
 
 
 def test_envelopes_round_trip_bit_for_bit():
@@ -29,7 +30,7 @@ def test_envelope_arrays_must_agree_in_length():
         EnvelopeStore().put(e)
 
 
-def test_row_store_is_the_stacked_rows():
+def test_row_store_is_the_stacked_rows(monkeypatch):
     rng = np.random.default_rng(4)
     rows = rng.standard_normal((500, 58))
     store = RowStore(58)
@@ -38,7 +39,18 @@ def test_row_store_is_the_stacked_rows():
         store.append(r)
     a = store.array()
     assert len(store) == 500
+    assert store.shape == (500, 58)
     assert a.tobytes() == rows.tobytes()
-    assert not a.flags.writeable
+    # rows and column blocks read back from the file (several read chunks)
+    monkeypatch.setattr(RowStore, "_CHUNK_ROWS", 64)
+    assert store[123].tobytes() == rows[123].tobytes()
+    assert store[-1].tobytes() == rows[-1].tobytes()
+    cols = np.array([0, 7, 57])
+    assert store[:, cols].tobytes() == np.ascontiguousarray(rows[:, cols]).tobytes()
+    assert store[:, 8:16].tobytes() == np.ascontiguousarray(rows[:, 8:16]).tobytes()
+    with pytest.raises(IndexError):
+        store[500]
+    with pytest.raises(TypeError):
+        store[1:3]
     with pytest.raises(ValueError, match="shape"):
         store.append(np.zeros(57))

@@ -54,11 +54,8 @@ from corrmeas.analysis.findings import (
     CorrugationCandidate,
     DipCandidate,
     Envelope,
-    EnvelopeStore,
     Finding,
-    RowStore,
     SpectralPeak,
-    StoredEnvelope,
     WheelContext,
     WheelEvidence,
     attribute_wheel_harmonics,
@@ -86,6 +83,7 @@ from corrmeas.analysis.spectrum import (
     section_spectra,
     third_octave_bands,
 )
+from corrmeas.analysis.stores import EnvelopeStore, RowStore, StoredEnvelope
 from corrmeas.analysis.wheel import (
     LINE_HALFWIDTH_RES,
     WheelLines,
@@ -369,8 +367,7 @@ class Analyzer:
         lines: WheelLines | None = None
         if self.circumference_m is not None:
             n_max = max_order(self.circumference_m, s)
-            P = self._wheel_power.array()
-            B = self._wheel_back.array()
+            P, B = self._wheel_power, self._wheel_back  # read from their files as needed
             assert P.shape[1] == n_max
             lines = wheel_lines(P, B, self.circumference_m, s)
             ctx = WheelContext(lines, P, B)

@@ -42,6 +42,7 @@ from corrmeas.analysis.bands import Band, band_of, support_ok, window_sum
 from corrmeas.analysis.profile import Grid
 from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.analysis.spectrum import Psd, SectionSpectra
+from corrmeas.analysis.stores import RowStore, StoredEnvelope
 from corrmeas.analysis.wheel import WheelLines
 
 FloatArray = NDArray[np.float64]
@@ -503,111 +504,6 @@ class Envelope:
     ok_amplitude: BoolArray
 
 
-class EnvelopeStore:
-    """Candidate envelopes kept in an anonymous temporary file instead of memory.
-
-    A run's candidates grow with its length (on rough rail, a few hundred per minute of
-    4-channel data); only the few that form patches are read back at the end. Values
-    round-trip bit for bit.
-    """
-
-    _ITEM = (8, 8, 8, 1, 1)  # rms, ptp, amplitude (float64); ok, ok_amplitude (bool)
-
-    def __init__(self) -> None:
-        import tempfile
-
-        self._file = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the store
-        self._end = 0
-
-    def put(self, env: Envelope) -> StoredEnvelope:
-        """Write an envelope; a reference that reads it back on access."""
-        n = env.rms_m.size
-        parts = (np.asarray(env.rms_m, np.float64), np.asarray(env.ptp_m, np.float64),
-                 np.asarray(env.amplitude_m, np.float64), np.asarray(env.ok, np.bool_),
-                 np.asarray(env.ok_amplitude, np.bool_))
-        if any(p.size != n for p in parts):
-            raise ValueError("envelope arrays differ in length")
-        self._file.seek(self._end)
-        for p in parts:
-            self._file.write(np.ascontiguousarray(p).tobytes())
-        ref = StoredEnvelope(self, self._end, n, env.first, env.step)
-        self._end += n * sum(self._ITEM)
-        return ref
-
-    def read(self, offset: int, n: int, k: int) -> NDArray[np.generic]:
-        """Array ``k`` (0–4, in :class:`Envelope` field order) of the envelope at ``offset``."""
-        start = offset + n * sum(self._ITEM[:k])
-        self._file.seek(start)
-        raw = self._file.read(n * self._ITEM[k])
-        return np.frombuffer(raw, np.float64 if k < 3 else np.bool_)
-
-
-class RowStore:
-    """An append-only 2-D float64 array kept in an anonymous temporary file.
-
-    The per-section wheel line powers of a run grow with its length; they are needed
-    whole only at the end (the run's wheel verdict), and are read back from the file
-    through a memory map, a few columns or rows at a time.
-    """
-
-    def __init__(self, width: int) -> None:
-        import tempfile
-
-        self.width = int(width)
-        self._file = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the store
-        self.n_rows = 0
-
-    def __len__(self) -> int:
-        return self.n_rows
-
-    def append(self, row: FloatArray) -> None:
-        """Add one row (``width`` values)."""
-        r = np.ascontiguousarray(row, dtype=np.float64)
-        if r.shape != (self.width,):
-            raise ValueError(f"row of shape {r.shape}, expected ({self.width},)")
-        self._file.seek(self.n_rows * self.width * 8)
-        self._file.write(r.tobytes())
-        self.n_rows += 1
-
-    def array(self) -> FloatArray:
-        """The rows so far, shape ``(n_rows, width)``, read-only (memory-mapped)."""
-        if self.n_rows == 0 or self.width == 0:
-            return np.zeros((self.n_rows, self.width))
-        self._file.flush()
-        return np.asarray(np.memmap(self._file, dtype=np.float64, mode="r",
-                                    shape=(self.n_rows, self.width)))
-
-
-class StoredEnvelope:
-    """An :class:`Envelope` in an :class:`EnvelopeStore` (same attributes, read on access)."""
-
-    __slots__ = ("_n", "_offset", "_store", "first", "step")
-
-    def __init__(self, store: EnvelopeStore, offset: int, n: int, first: int, step: int) -> None:
-        self._store, self._offset, self._n = store, offset, n
-        self.first, self.step = first, step
-
-    @property
-    def rms_m(self) -> FloatArray:
-        return np.asarray(self._store.read(self._offset, self._n, 0), np.float64)
-
-    @property
-    def ptp_m(self) -> FloatArray:
-        return np.asarray(self._store.read(self._offset, self._n, 1), np.float64)
-
-    @property
-    def amplitude_m(self) -> FloatArray:
-        return np.asarray(self._store.read(self._offset, self._n, 2), np.float64)
-
-    @property
-    def ok(self) -> BoolArray:
-        return np.asarray(self._store.read(self._offset, self._n, 3), np.bool_)
-
-    @property
-    def ok_amplitude(self) -> BoolArray:
-        return np.asarray(self._store.read(self._offset, self._n, 4), np.bool_)
-
-
 @dataclass(frozen=True, eq=False)
 class CorrugationCandidate:
     """A spectral peak of one section together with its narrow-band envelope.
@@ -653,8 +549,8 @@ class WheelContext:
     """
 
     lines: WheelLines
-    power_m2: FloatArray
-    background_m2: FloatArray
+    power_m2: FloatArray | RowStore
+    background_m2: FloatArray | RowStore
 
 
 def corrected_peak(
@@ -1329,7 +1225,7 @@ def wheel_findings(
         orders = lines.related_orders
         strongest = int(np.argmax(np.where(rel, lines.median_power_m2, -1.0)))
         lam = float(lines.wavelength_m[strongest])
-        cols = np.flatnonzero(rel)  # only the related lines' columns (memory-mapped)
+        cols = np.flatnonzero(rel)  # only the related lines' columns (read from the run's files)
         present: BoolArray = np.asarray(
             (np.asarray(wheel.power_m2[:, cols])
              > settings.wheel_snr_min * np.asarray(wheel.background_m2[:, cols])).any(axis=1),

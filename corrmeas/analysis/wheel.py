@@ -25,6 +25,7 @@ from corrmeas.analysis.errors import AnalysisInputError
 from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.analysis.spectrum import Psd, SectionSpectra, fft_length, periodogram
+from corrmeas.analysis.stores import RowStore
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -154,8 +155,8 @@ class WheelLines:
 
 
 def wheel_lines(
-    power_m2: FloatArray,
-    background_m2: FloatArray,
+    power_m2: FloatArray | RowStore,
+    background_m2: FloatArray | RowStore,
     circumference_m: float,
     settings: AnalysisSettings,
 ) -> WheelLines:
@@ -163,7 +164,7 @@ def wheel_lines(
 
     Parameters
     ----------
-    power_m2, background_m2 : ndarray, shape (n_sections, N)
+    power_m2, background_m2 : ndarray or RowStore, shape (n_sections, N)
         From :func:`harmonic_power` for every valid section of the run.
     circumference_m : float
         C, m.
@@ -175,8 +176,9 @@ def wheel_lines(
     WheelLines
         No line is related if there are fewer than ``wheel_min_sections`` sections.
     """
-    p = np.asarray(power_m2, dtype=np.float64)
-    b = np.asarray(background_m2, dtype=np.float64)
+    p = power_m2 if isinstance(power_m2, RowStore) else np.asarray(power_m2, dtype=np.float64)
+    b = (background_m2 if isinstance(background_m2, RowStore)
+         else np.asarray(background_m2, dtype=np.float64))
     if p.ndim != 2 or p.shape != b.shape:
         raise AnalysisInputError(
             f"power and background must be equal 2-D arrays, got {p.shape}, {b.shape}"
@@ -194,7 +196,7 @@ def wheel_lines(
             np.zeros(n_ord, dtype=bool),
             0,
         )
-    # a few columns at a time: the matrices may be memory-mapped run-length files, and
+    # a few columns at a time: the matrices may be run-length files (RowStore), and
     # every column's mean and median are the same computed alone
     presence = np.empty(n_ord)
     median = np.empty(n_ord)
