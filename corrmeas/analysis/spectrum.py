@@ -350,8 +350,12 @@ def dominant_wavelength(
 
 
 def fft_length(n: int, zero_padding: int) -> int:
-    """``zero_padding ×`` the next power of two ≥ n."""
-    return int(zero_padding) * (1 << max(int(n) - 1, 1).bit_length())
+    """The fast FFT length (2, 3, 5 and 7 smooth) nearest above ``zero_padding × n``.
+
+    For a 10 m section at 1 mm: 40 000 points (line spacing 0.025 1/m, a quarter of
+    the 0.1 1/m resolution).
+    """
+    return int(scipy.fft.next_fast_len(int(zero_padding) * max(int(n), 1), real=True))
 
 
 @dataclass(frozen=True, eq=False)
