@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
-from corrmeas import __version__
+from corrmeas import __version__, allocator
 from corrmeas.errors import (
     EXIT_DAMAGED,
     EXIT_OK,
@@ -115,6 +115,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         report=Path(args.report) if args.report else Path(f"{stem}.report.json"),
         profile=Path(args.profile) if args.profile else None,
     )
+    allocator.tune()  # memory does not creep up with the run's length
     session = Session(cfg, outputs, source=str(rec.path))
     bar = _progress(args, rec.duration_s)
     damage: str | None = None
@@ -223,6 +224,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
                           report=Path(args.report) if args.report else None,
                           profile=Path(args.profile) if args.profile else None,
                           rerun_flush_s=LIVE_RERUN_FLUSH_S, analysis_thread=True)
+        allocator.tune()
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}")
     capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args)).start()
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from corrmeas import __version__
+from corrmeas import __version__, allocator
 from corrmeas.analysis import Finding, Spectrogram
 from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
@@ -28,6 +28,8 @@ from corrmeas.reporting.grinding import GrindingRow, merge_rows, rows_from_accep
 from corrmeas.sinks.profile import ProfileWriter
 from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
 from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, StreamingAcceptance
+
+TRIM_EVERY_BATCHES = 8  # batches between malloc_trim calls (a replay batch: ~4 s of run)
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,7 @@ class Session:
         self.cfg = cfg
         self.outputs = outputs
         self.pipeline = Pipeline(cfg, settings)
+        self._batches = 0
         self.summary = Summary(source=source)
         self._stats = {c.index: _ChannelStats() for c in cfg.channels}
         self._speed_sum = 0.0
@@ -159,6 +162,9 @@ class Session:
         """Process one batch of raw frames."""
         res = self.pipeline.push(frames)
         self._sink(res)
+        self._batches += 1
+        if self._batches % TRIM_EVERY_BATCHES == 0:
+            allocator.trim()  # free heap pages back to the system: memory flat over the run
         if self._worker is not None:
             for item in self.pipeline.take_deferred():
                 while True:  # bounded: a slow analysis holds the feeder back
