@@ -29,6 +29,9 @@ from corrmeas.sinks.profile import ProfileWriter
 from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
 from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, StreamingAcceptance
 
+# the viewer shows the band values as the largest of every 5 output points (0.5 m at the
+# 0.1 m output step; the report, the grinding list and --profile keep every point)
+BAND_DISPLAY_POINTS = 5
 TRIM_EVERY_BATCHES = 8  # batches between malloc_trim calls (a replay batch: ~4 s of run)
 
 
@@ -239,9 +242,11 @@ class Session:
             for i, band in enumerate(trace.bands):
                 ok = trace.valid[i]
                 self.rerun.scalars(ch, rail[ch], f"band/{band.name}/p2p_um",
-                                   trace.chainage_m[ok], trace.ptp_m[i][ok] * 1e6)
+                                   trace.chainage_m[ok], trace.ptp_m[i][ok] * 1e6,
+                                   decimate=BAND_DISPLAY_POINTS)
                 self.rerun.scalars(ch, rail[ch], f"band/{band.name}/rms_um",
-                                   trace.chainage_m[ok], trace.rms_m[i][ok] * 1e6)
+                                   trace.chainage_m[ok], trace.rms_m[i][ok] * 1e6,
+                                   decimate=BAND_DISPLAY_POINTS)
         secs = [(ch, s) for ch, s in res.sections if s.valid]
         for ch in {c for c, _ in secs}:
             mine = [s for c, s in secs if c == ch]

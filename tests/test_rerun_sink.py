@@ -46,3 +46,31 @@ def test_spectrum_bars_sent_in_bulk_read_back(tmp_path, monkeypatch):
     lim = _chunks(path, "/rail/left/ch0/spectrum/iso3095_limit_db")
     assert len(lim) == 1
     assert lim[0].is_static
+
+
+def test_band_series_decimated_to_group_maxima_across_flushes(tmp_path, monkeypatch):
+    """A decimated series shows the largest of each k points at its chainage, whatever
+    the flushes' cut; the incomplete last group is sent at close."""
+    monkeypatch.setenv("RERUN_ANALYTICS", "off")
+    path = tmp_path / "d.rrd"
+    sink = RerunSink(RerunTarget(rrd=path), recording_name="t", rails=[(0, "left")],
+                     band_names=["10-30mm"])
+    rng = np.random.default_rng(8)
+    x = 100.0 + 0.1 * np.arange(23)  # chainage, m
+    v = rng.uniform(0.0, 50.0, x.size)
+    for a, b in ((0, 7), (7, 8), (8, 23)):
+        sink.scalars(0, "left", "band/10-30mm/p2p_um", x[a:b], v[a:b], decimate=5)
+        sink.flush_series()  # groups of 5 cut by every flush
+    sink.close()
+    t, got = [], []
+    for c in _chunks(path, "/rail/left/ch0/band/10-30mm/p2p_um"):
+        b = c.to_record_batch()
+        t += b.column("chainage_mm").to_pylist()
+        got += [row[0] for row in b.column("Scalars:scalars").to_pylist()]
+    want_t, want_v = [], []
+    for g in range(0, x.size, 5):
+        i = g + int(np.argmax(v[g : g + 5]))
+        want_t.append(round(x[i] * 1000))
+        want_v.append(v[i])
+    assert t == want_t
+    np.testing.assert_array_equal(got, want_v)

@@ -4,7 +4,8 @@ Entities (µm for display, labelled in the entity name; SI everywhere else):
 
 - ``rail/<rail>/ch<n>/geometry_um`` — reconstructed geometry, decimated for display
   (the sample of largest magnitude per ``display_step_m``, so dips and peaks survive)
-- ``rail/<rail>/ch<n>/band/<band>/p2p_um`` and ``.../rms_um`` — band values
+- ``rail/<rail>/ch<n>/band/<band>/p2p_um`` and ``.../rms_um`` — band values, the
+  largest of every 5 output points (0.5 m) for display (the report keeps every point)
 - ``rail/<rail>/ch<n>/dominant_wavelength_mm`` — per analysis section
 - ``rail/<rail>/ch<n>/spectrum/level_db`` — the 1/3-octave spectrum (dB re 1 µm) per
   section, and ``.../spectrum/iso3095_limit_db`` the ISO 3095 limit (static, red); the
@@ -58,6 +59,20 @@ def decimate_extreme(values: NDArray[np.float64], step: int) -> tuple[NDArray[np
     k = np.argmax(np.abs(blocks), axis=1)
     idx = np.arange(blocks.shape[0]) * step + k
     return idx, blocks[np.arange(blocks.shape[0]), k]
+
+
+def _group_max(t: NDArray[np.int64], v: NDArray[np.float64], k: int) -> tuple[
+        NDArray[np.int64], NDArray[np.float64]]:
+    """Per group of ``k`` consecutive points (the last may be shorter), the largest value
+    and its time."""
+    if t.size == 0:
+        return t, v
+    starts = np.arange(0, t.size, k)
+    vmax = np.fmax.reduceat(v, starts)  # NaN ignored; a group of NaN only is dropped
+    # the first point of each group holding its maximum
+    hit = np.flatnonzero(v == np.repeat(vmax, np.diff(np.append(starts, t.size))))
+    first = hit[np.r_[True, hit[1:] // k != hit[:-1] // k]]
+    return t[first], v[first]
 
 
 class _Arrow:
@@ -134,6 +149,7 @@ class RerunSink:
         self.flush_interval_s = flush_interval_s
         self._buf: dict[str, tuple[list[NDArray[np.int64]], list[NDArray[np.float64]]]] = {}
         self._bars: dict[str, tuple[list[int], list[NDArray[np.float64]]]] = {}
+        self._decimate: dict[str, int] = {}  # entity -> points per displayed point
         self._buffered = 0
         self._last_flush = time.monotonic()
         self._range: tuple[int, int] | None = None  # chainage_mm span logged so far
@@ -205,7 +221,10 @@ class RerunSink:
     def _chainage_mm(self, chainage_m: NDArray[np.float64]) -> NDArray[np.int64]:
         return np.round(np.asarray(chainage_m) * 1000.0).astype(np.int64)
 
-    def _scalars(self, entity: str, chainage_m: NDArray[np.float64], values: NDArray[Any]) -> None:
+    def _scalars(self, entity: str, chainage_m: NDArray[np.float64], values: NDArray[Any],
+                 decimate: int = 1) -> None:
+        if decimate > 1:
+            self._decimate[entity] = decimate
         if len(values) == 0:
             return
         seq, val = self._buf.setdefault(entity, ([], []))
@@ -221,15 +240,30 @@ class RerunSink:
         if self._buffered >= self.buffer_rows or due:
             self.flush_series()
 
-    def flush_series(self) -> None:
-        """Send every buffered series (one ``send_columns`` call per entity)."""
+    def flush_series(self, final: bool = False) -> None:
+        """Send every buffered series (one ``send_columns`` call per entity).
+
+        A series logged with ``decimate`` = k is sent as the largest value of each k
+        consecutive points (at that point's chainage); an incomplete group waits for
+        the next flush, or is sent as it is with ``final``.
+        """
         rr = self.rr
+        keep: dict[str, tuple[list[NDArray[np.int64]], list[NDArray[np.float64]]]] = {}
         for entity, (seq, val) in self._buf.items():
-            if seq:
+            if not seq:
+                continue
+            t, v = np.concatenate(seq), np.concatenate(val)
+            k = self._decimate.get(entity, 1)
+            if k > 1:
+                n = t.size if final else t.size - t.size % k
+                if n < t.size:
+                    keep[entity] = ([t[n:]], [v[n:]])
+                t, v = _group_max(t[:n], v[:n], k)
+            if t.size:
                 self.rec.send_columns(
                     entity,
-                    indexes=[rr.TimeColumn(TIMELINE, sequence=np.concatenate(seq))],
-                    columns=rr.Scalars.columns(scalars=np.concatenate(val)),
+                    indexes=[rr.TimeColumn(TIMELINE, sequence=t)],
+                    columns=rr.Scalars.columns(scalars=v),
                 )
         for entity, (bseq, bval) in self._bars.items():
             if bseq:
@@ -237,9 +271,9 @@ class RerunSink:
                     entity, indexes=[rr.TimeColumn(TIMELINE, sequence=np.array(bseq, np.int64))],
                     columns=[rr.ComponentColumn(rr.BarChart.descriptor_values(),
                                                 bar_values_column(np.stack(bval)))])
-        self._buf.clear()
+        self._buf = keep
         self._bars.clear()
-        self._buffered = 0
+        self._buffered = sum(len(s[0][0]) for s in keep.values())
         # wait for the SDK to write what was sent: its sink queue is unbounded, and a
         # replay produces faster than it encodes (measured: 60 M points grew the process
         # by 660 MB without this, 100 MB with it). A viewer over the network gets a
@@ -259,9 +293,10 @@ class RerunSink:
                 self._scalars("speed_kmh", p.chainage_m[::sp], p.grid.speed_ms[::sp] * 3.6)
 
     def scalars(self, ch: int, rail: str, leaf: str, chainage_m: NDArray[np.float64],
-                values: NDArray[Any]) -> None:
-        """Log any per-chainage series under the channel's entity."""
-        self._scalars(self._entity(ch, rail, leaf), chainage_m, values)
+                values: NDArray[Any], decimate: int = 1) -> None:
+        """Log any per-chainage series under the channel's entity (``decimate``: see
+        :meth:`flush_series`)."""
+        self._scalars(self._entity(ch, rail, leaf), chainage_m, values, decimate)
 
     def text(self, entity: str, chainage_m: Sequence[float], texts: Sequence[str],
              levels: Sequence[str]) -> None:
@@ -339,7 +374,7 @@ class RerunSink:
 
     def close(self) -> None:
         """Flush and close the recording (the .rrd gets its footer)."""
-        self.flush_series()
+        self.flush_series(final=True)
         if self._range is not None:
             self._send_blueprint()
         self.rec.flush()
