@@ -7,7 +7,8 @@ such a block is freed, so later blocks of up to 32 MB come from the heap, whose 
 small long-lived allocations pin: the resident memory crept up by ~50 MB per hour of
 replay. :func:`tune` fixes the threshold at 1 MiB (blocks from 1 MiB up — the analysis'
 per-block arrays — are mapped and returned; smaller ones stay in the fast heap) and
-:func:`trim` hands free heap pages back; the session calls it every few batches.
+has the Rerun SDK's mimalloc give freed pages back at once; :func:`trim` hands free
+heap pages back; the session calls it every few batches.
 
 Measured (``benchmarks/replay.py --memory``): see docs/processing.md.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import sys
 
 M_MMAP_THRESHOLD = -3  # mallopt parameter numbers, glibc <malloc.h>
@@ -31,8 +33,22 @@ if sys.platform.startswith("linux"):
         _libc = None
 
 
+# The Rerun SDK's native code allocates with its own mimalloc, which by default keeps
+# freed pages for a while and does not purge pages of abandoned (thread) heaps: its
+# share of the resident memory rose through a replay. Read when the SDK is loaded, so
+# set before the first ``import rerun`` (the user's own settings win).
+MIMALLOC_ENV = {"MIMALLOC_PURGE_DELAY": "0", "MIMALLOC_ABANDONED_PAGE_PURGE": "1"}
+
+
 def tune() -> bool:
-    """Fix glibc's mmap threshold at :data:`MMAP_THRESHOLD_BYTES`; False if not glibc."""
+    """Set up both allocators for a long run; False if glibc's could not be tuned.
+
+    glibc: the mmap threshold fixed at :data:`MMAP_THRESHOLD_BYTES`. mimalloc (the
+    Rerun SDK's): :data:`MIMALLOC_ENV`, unless the variables are set already — only
+    effective if ``rerun`` is not imported yet.
+    """
+    for k, v in MIMALLOC_ENV.items():
+        os.environ.setdefault(k, v)
     if _libc is None:
         return False
     return bool(_libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES))

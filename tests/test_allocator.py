@@ -1,5 +1,6 @@
 """The allocator settings the CLI applies (glibc on this project's machines)."""
 
+import os
 import sys
 
 import numpy as np
@@ -16,6 +17,14 @@ def test_tune_and_trim_on_glibc():
     assert sum(b.sum() for b in blocks) == 50 * 200_000
     del blocks
     assert isinstance(allocator.trim(), bool)
+
+
+def test_mimalloc_settings_set_unless_given(monkeypatch):
+    monkeypatch.delenv("MIMALLOC_PURGE_DELAY", raising=False)
+    monkeypatch.setenv("MIMALLOC_ABANDONED_PAGE_PURGE", "0")  # the user's own choice wins
+    allocator.tune()
+    assert os.environ["MIMALLOC_PURGE_DELAY"] == "0"
+    assert os.environ["MIMALLOC_ABANDONED_PAGE_PURGE"] == "0"
 
 
 def test_no_glibc_is_a_no_op(monkeypatch):
