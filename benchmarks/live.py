@@ -73,8 +73,8 @@ def main() -> None:
         assert sink is not None
         flush = sink.flush_series
 
-        def timed_flush() -> None:
-            flush()
+        def timed_flush(final: bool = False) -> None:
+            flush(final=final)
             firsts = [c.first for c in session.pipeline.chains.values() if c.first is not None]
             if firsts:
                 upto = min(firsts)

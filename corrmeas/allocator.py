@@ -8,7 +8,7 @@ small long-lived allocations pin: the resident memory crept up by ~50 MB per hou
 replay. :func:`tune` fixes the threshold at 1 MiB (blocks from 1 MiB up — the analysis'
 per-block arrays — are mapped and returned; smaller ones stay in the fast heap) and
 has the Rerun SDK's mimalloc give freed pages back at once; :func:`trim` hands free
-heap pages back; the session calls it every few batches.
+heap pages back; the session calls it every ~35 s of run (130 000 frames).
 
 Measured (``benchmarks/replay.py --memory``): see docs/processing.md.
 """

@@ -32,7 +32,9 @@ from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, 
 # the viewer shows the band values as the largest of every 5 output points (0.5 m at the
 # 0.1 m output step; the report, the grinding list and --profile keep every point)
 BAND_DISPLAY_POINTS = 5
-TRIM_EVERY_BATCHES = 8  # batches between malloc_trim calls (a replay batch: ~4 s of run)
+# frames between malloc_trim calls: ~35 s of a 4-channel 25.6 kHz run (every 8 replay
+# batches; live, where batches are 0.1 s, not so often that it delays the publishing)
+TRIM_EVERY_FRAMES = 130_000
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,7 @@ class Session:
         self.cfg = cfg
         self.outputs = outputs
         self.pipeline = Pipeline(cfg, settings)
-        self._batches = 0
+        self._frames_since_trim = 0
         self.summary = Summary(source=source)
         self._stats = {c.index: _ChannelStats() for c in cfg.channels}
         self._speed_sum = 0.0
@@ -165,8 +167,9 @@ class Session:
         """Process one batch of raw frames."""
         res = self.pipeline.push(frames)
         self._sink(res)
-        self._batches += 1
-        if self._batches % TRIM_EVERY_BATCHES == 0:
+        self._frames_since_trim += frames.size
+        if self._frames_since_trim >= TRIM_EVERY_FRAMES:
+            self._frames_since_trim = 0
             allocator.trim()  # free heap pages back to the system: memory flat over the run
         if self._worker is not None:
             for item in self.pipeline.take_deferred():
