@@ -53,9 +53,6 @@ class StreamingFIR:
         self.step = self.nfft - m + 1
         self._H = scipy.fft.rfft(taps, self.nfft)
         self._hist = np.zeros(m - 1)
-        self._in = np.empty(self.nfft)  # work buffers of the full blocks
-        self._X = np.empty(self.nfft // 2 + 1, dtype=np.complex128)
-        self._y = np.empty(self.nfft)
         self._short: dict[int, NDArray[np.complex128]] = {}
         self.samples_in = 0
 
@@ -83,55 +80,31 @@ class StreamingFIR:
         not filtered there, yet is ready when the stretch ends).
         """
         xa = np.asarray(x, dtype=float)
-        self._keep_history(xa)
+        m1 = self._hist.size
+        if m1:
+            if xa.size >= m1:
+                self._hist = xa[xa.size - m1 :].copy()
+            else:
+                self._hist = np.concatenate([self._hist[xa.size :], xa])
         self.samples_in += xa.size
 
     def push(self, x: ArrayLike) -> NDArray[np.float64]:
-        """Filter the next ``len(x)`` input samples; returns as many output samples.
-
-        Full blocks reuse the filter's own work buffers (numpy's FFT writes into
-        them): a replay filters ~10⁴ blocks of 200 000 points, and fresh arrays of
-        that size are memory-mapped and page-faulted anew each time.
-        """
+        """Filter the next ``len(x)`` input samples; returns as many output samples."""
         xa = np.asarray(x, dtype=float)
         n = xa.size
         m1 = self._hist.size
+        buf = np.concatenate([self._hist, xa])
         out = np.empty(n)
         for start in range(0, n, self.step):
             stop = min(start + self.step, n)
+            seg = buf[start : stop + m1]
             if stop - start == self.step:
-                seg = self._fill(xa, start, stop)
-                X = np.fft.rfft(seg, out=self._X)
-                np.multiply(X, self._H, out=X)
-                y = np.fft.irfft(X, self.nfft, out=self._y)
+                y = scipy.fft.irfft(scipy.fft.rfft(seg, self.nfft) * self._H, self.nfft)
             else:  # the last, shorter block: a smaller FFT is cheaper and exact as well
-                seg = np.concatenate([self._hist[start:], xa[max(0, start - m1) : stop]])
                 nf = scipy.fft.next_fast_len(seg.size + m1, real=True)
                 y = scipy.fft.irfft(scipy.fft.rfft(seg, nf) * self._spectrum(nf), nf)
             out[start:stop] = y[m1 : m1 + stop - start]
-        self._keep_history(xa)
+        if m1:
+            self._hist = buf[buf.size - m1 :].copy()
         self.samples_in += n
         return out
-
-    def _fill(self, x: NDArray[np.float64], start: int, stop: int) -> NDArray[np.float64]:
-        """The input of the block ``[start, stop)`` of ``x``: the M − 1 samples before it
-        (from the history where they precede ``x``) and the block, in the work buffer."""
-        m1 = self._hist.size
-        buf = self._in
-        if start >= m1:
-            buf[:] = x[start - m1 : stop]
-        else:
-            k = m1 - start
-            buf[:k] = self._hist[start:]
-            buf[k:] = x[:stop]
-        return buf
-
-    def _keep_history(self, x: NDArray[np.float64]) -> None:
-        m1 = self._hist.size
-        if not m1:
-            return
-        if x.size >= m1:
-            self._hist[:] = x[x.size - m1 :]
-        else:
-            self._hist[: m1 - x.size] = self._hist[x.size :]
-            self._hist[m1 - x.size :] = x
