@@ -124,7 +124,7 @@ def severity_of(value: float, medium: float, high: float) -> Severity:
 # --------------------------------------------------------------------------- spectra
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SpectralPeak:
     """A narrow peak of a section spectrum that may be corrugation.
 
@@ -504,7 +504,7 @@ class Envelope:
     ok_amplitude: BoolArray
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, slots=True)
 class CorrugationCandidate:
     """A spectral peak of one section together with its narrow-band envelope.
 
@@ -784,7 +784,7 @@ def _patch_findings(
 # --------------------------------------------------------------------------- dips
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class DipCandidate:
     """A measured local dip.
 
