@@ -762,9 +762,8 @@ class Analyzer:
         lo = first - margin
         hi = int(centres[-1]) + margin + 1
         h, v, _ = self._get(lo, hi)
-        bad = None if v.all() else np.concatenate(([0], np.cumsum(~v, dtype=np.int64)))
         ptp, rms, amp, ok_w, ok_a = narrow_envelope(
-            h, bad, kern, w, smooth, margin, plan.step, centres.size
+            h, _bad_counts(v), kern, w, smooth, margin, plan.step, centres.size
         )
         return Envelope(first, plan.step, rms, ptp, amp, ok_w, ok_a)
 
@@ -784,6 +783,11 @@ class Analyzer:
                 spd if self._has_speed else None,
             )
         )
+
+
+def _bad_counts(v: BoolArray) -> NDArray[np.int64] | None:
+    """Cumulative count of unusable samples, 0 prepended; None if all are usable."""
+    return None if v.all() else np.concatenate(([0], np.cumsum(~v, dtype=np.int64)))
 
 
 _Getter = Callable[[int, int], tuple[FloatArray, BoolArray, FloatArray]]
@@ -835,7 +839,7 @@ class _Block:
         a, b = lo - self.lo, hi - self.lo
         if a < 0 or b > self.h.size:
             v = self.get(lo, hi)[1]
-            return None if v.all() else np.concatenate(([0], np.cumsum(~v, dtype=np.int64)))
+            return _bad_counts(v)
         c = self.bad[a : b + 1]
         if c[-1] == c[0]:
             return None

@@ -24,6 +24,7 @@ to a viewer (``connect``), or is served on 127.0.0.1 (``serve``).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -85,6 +86,16 @@ class _Arrow:
         return self._array
 
 
+@functools.cache
+def _tensor_type() -> Any:
+    """The arrow type of the SDK's ``TensorData`` (taken from a 1-D bar chart, once)."""
+    import rerun as rr
+
+    proto = rr.BarChart(np.zeros(1)).values
+    assert proto is not None
+    return proto.as_arrow_array().type
+
+
 def bar_values_column(values: NDArray[np.float64]) -> Any:
     """Rows of bar-chart values as one ``BarChart:values`` column (one tensor per row).
 
@@ -93,13 +104,10 @@ def bar_values_column(values: NDArray[np.float64]) -> Any:
     array is built here directly, of the type the SDK itself gives a 1-D bar chart.
     """
     import pyarrow as pa
-    import rerun as rr
 
     rows = np.ascontiguousarray(values, dtype=np.float64)
     n, k = rows.shape
-    proto = rr.BarChart(np.zeros(1)).values
-    assert proto is not None
-    t = proto.as_arrow_array().type
+    t = _tensor_type()
     shape_t, names_t, union_t = (t.field(i).type for i in range(3))
     shape = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)),
                                      pa.array(np.full(n, k, np.uint64)), type=shape_t)
