@@ -54,6 +54,10 @@ class PipelineSettings:
         Savitzky–Golay window for the odometer, s.
     max_wait_s : float
         Longest time samples wait for the odometer before being given up as unplaced.
+    filter_float32 : bool
+        Run the geometry filter's FFTs in single precision (True): ~1.8× faster; the
+        rounding it adds is below 1e-4 of the geometry in every analysis band
+        (``docs/processing.md``, tested).
     analysis : AnalysisSettings
         Bands, windows, sections and classification thresholds (``docs/analysis.md``).
     """
@@ -66,6 +70,7 @@ class PipelineSettings:
     settle_hz: float = 10.0
     odometer_smoothing_s: float = 0.2
     max_wait_s: float = 5.0
+    filter_float32: bool = True
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
 
 
@@ -172,10 +177,11 @@ class _ChannelChain:
     """
 
     def __init__(self, ch: int, rail: str, fs: float, taps: list[NDArray[np.float64]],
-                 settle: int, wait: int, offset_m: float = 0.0) -> None:
+                 settle: int, wait: int, offset_m: float = 0.0,
+                 dtype: type[np.floating] = np.float64) -> None:
         self.ch, self.rail, self.fs = ch, rail, fs
         self.offset_m = offset_m  # this wheel is offset_m behind the odometer wheel
-        self.firs = [StreamingFIR(t) for t in taps]
+        self.firs = [StreamingFIR(t, dtype=dtype) for t in taps]
         self.settle = settle
         self.wait = wait
         self.segments: list[tuple[int, NDArray[np.float64]]] = []  # (first index, samples)
@@ -307,7 +313,8 @@ class Pipeline:
         wait = round(s.max_wait_s * fs)
         self.chains = {
             c.index: _ChannelChain(c.index, c.rail, fs, self.taps, settle, wait,
-                                   cfg.offset_m(c.index))
+                                   cfg.offset_m(c.index),
+                                   np.float32 if s.filter_float32 else np.float64)
             for c in cfg.channels
         }
         self.analysis = {

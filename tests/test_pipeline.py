@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from corrmeas.analysis import AnalysisSettings
+from corrmeas.analysis.bands import band_kernels
 from corrmeas.config import parse_config
 from corrmeas.dsp.distance import interpolate_position, odometry, resample_to_distance
 from corrmeas.errors import ConfigError
-from corrmeas.pipeline import Pipeline
+from corrmeas.pipeline import Pipeline, PipelineSettings
 from tests import framegen
 
 CFG_TEXT = """
@@ -39,8 +41,11 @@ ACC = {0: RNG.standard_normal(N), 3: RNG.standard_normal(N)}
 FRAMES = framegen.frames(ACC, FS, 10.0, CFG.vehicle.metres_per_pulse)
 
 
-def _run(frames, cuts, cfg=CFG):
-    p = Pipeline(cfg)
+EXACT = PipelineSettings(filter_float32=False)  # the filter in double precision
+
+
+def _run(frames, cuts, cfg=CFG, settings=EXACT):
+    p = Pipeline(cfg, settings)
     edges = [0, *sorted(cuts), frames.size]
     pieces = []
     for a, b in itertools.pairwise(edges):
@@ -85,6 +90,25 @@ def test_stream_equals_whole_record_computation():
                                   return_indices=True)
     assert common.size > 0.9 * idx.size
     np.testing.assert_allclose(val[a], grid.values[b], rtol=0, atol=1e-9 * np.abs(val).max())
+
+
+def test_single_precision_filter_error_is_negligible_in_every_band():
+    """The default single-precision geometry filter against the double-precision one:
+    in each analysis band the difference is below 1e-4 of the band's RMS (measured
+    2.5e-5 at most on logs/mainline-fast.mcap, docs/processing.md), and the split of
+    the input still does not matter beyond that rounding."""
+    _, ref = _run(FRAMES, [])
+    _, got = _run(FRAMES, [777, 4000], settings=PipelineSettings())
+    i0, v0 = _join(ref, 0)
+    i1, v1 = _join(got, 0)
+    np.testing.assert_array_equal(i1, i0)
+    assert not np.array_equal(v1, v0)  # it did run in single precision
+    ok = np.isfinite(v0) & np.isfinite(v1)
+    a, d = np.where(ok, v0, 0.0), np.where(ok, v1 - v0, 0.0)
+    for k in band_kernels(AnalysisSettings(), 1e-3):
+        ya = scipy.signal.fftconvolve(a, k, "same")
+        yd = scipy.signal.fftconvolve(d, k, "same")
+        assert np.sqrt(np.mean(yd**2)) < 1e-4 * np.sqrt(np.mean(ya**2))
 
 
 def test_chainage_runs_the_configured_way():

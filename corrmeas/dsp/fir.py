@@ -31,6 +31,11 @@ class StreamingFIR:
         Impulse response (real), length M >= 1.
     nfft : int, optional
         FFT block length, > M; default: a fast length of at least 4·M.
+    dtype : {numpy.float64, numpy.float32}, optional
+        Precision of the FFTs (the output is float64 either way). float32 halves the
+        memory traffic (the geometry filter runs ~1.8× faster) at a relative rounding
+        error of ~1e-7 of the output's largest components instead of ~1e-16; see
+        ``docs/processing.md`` for what that means for the geometry.
 
     Examples
     --------
@@ -39,7 +44,8 @@ class StreamingFIR:
     ([1.0, 3.0], [5.0])
     """
 
-    def __init__(self, h: ArrayLike, nfft: int | None = None) -> None:
+    def __init__(self, h: ArrayLike, nfft: int | None = None,
+                 dtype: type[np.floating] = np.float64) -> None:
         taps = np.asarray(h, dtype=float)
         if taps.ndim != 1 or taps.size == 0 or not np.all(np.isfinite(taps)):
             raise ConfigError("h must be a non-empty 1-D array of finite numbers")
@@ -48,12 +54,15 @@ class StreamingFIR:
             nfft = scipy.fft.next_fast_len(4 * m, real=True)
         if nfft <= m:
             raise ConfigError(f"nfft must exceed the filter length {m}, got {nfft=}")
+        self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.dtype(np.float64), np.dtype(np.float32)):
+            raise ConfigError(f"dtype must be float64 or float32, got {self.dtype}")
         self.h = taps
         self.nfft = int(nfft)
         self.step = self.nfft - m + 1
-        self._H = scipy.fft.rfft(taps, self.nfft)
-        self._hist = np.zeros(m - 1)
-        self._short: dict[int, NDArray[np.complex128]] = {}
+        self._H = scipy.fft.rfft(taps.astype(self.dtype), self.nfft)
+        self._hist = np.zeros(m - 1, dtype=self.dtype)
+        self._short: dict[int, NDArray[np.complexfloating]] = {}
         self.samples_in = 0
 
     @property
@@ -65,11 +74,11 @@ class StreamingFIR:
         """Forget the input history (as if the input had been zero so far)."""
         self._hist[:] = 0.0
 
-    def _spectrum(self, nf: int) -> NDArray[np.complex128]:
+    def _spectrum(self, nf: int) -> NDArray[np.complexfloating]:
         if nf not in self._short:
             if len(self._short) > 16:
                 self._short.clear()
-            self._short[nf] = scipy.fft.rfft(self.h, nf)
+            self._short[nf] = scipy.fft.rfft(self.h.astype(self.dtype), nf)
         return self._short[nf]
 
     def advance(self, x: ArrayLike) -> None:
@@ -79,7 +88,7 @@ class StreamingFIR:
         had every sample been pushed (a track model not in force over a stretch is
         not filtered there, yet is ready when the stretch ends).
         """
-        xa = np.asarray(x, dtype=float)
+        xa = np.asarray(x, dtype=self.dtype)
         m1 = self._hist.size
         if m1:
             if xa.size >= m1:
@@ -90,7 +99,7 @@ class StreamingFIR:
 
     def push(self, x: ArrayLike) -> NDArray[np.float64]:
         """Filter the next ``len(x)`` input samples; returns as many output samples."""
-        xa = np.asarray(x, dtype=float)
+        xa = np.asarray(x, dtype=self.dtype)
         n = xa.size
         m1 = self._hist.size
         buf = np.concatenate([self._hist, xa])
