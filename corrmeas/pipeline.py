@@ -89,6 +89,13 @@ class GeometryPiece:
         """Chainage of every grid point, m."""
         return self.chainage_start_m + self.chainage_sign * self.grid.x_m
 
+    def chainage_at(self, index: NDArray[np.integer] | slice) -> NDArray[np.float64]:
+        """Chainage of the grid points ``index`` (positions in :attr:`grid`), m; the same
+        values as ``chainage_m[index]`` without forming the whole array."""
+        pos = np.arange(self.grid.values.size)[index] if isinstance(index, slice) else index
+        x = np.asarray((self.grid.first_index + np.asarray(pos)) * self.grid.dx_m, float)
+        return self.chainage_start_m + self.chainage_sign * x
+
 
 @dataclass
 class PushResult:

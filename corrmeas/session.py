@@ -266,7 +266,7 @@ class Session:
         for p in pieces:
             st = self._stats[p.channel]
             st.points += p.grid.values.size
-            ch = p.chainage_m
+            ch = p.chainage_at(np.array([0, p.grid.values.size - 1]))
             if math.isnan(st.first_chainage):
                 st.first_chainage = float(ch[0])
             st.last_chainage = float(ch[-1])

@@ -122,3 +122,40 @@ def test_narrow_envelope_equals_envelope_stats(wavelength_m):
     for a, b in zip(got[:3], ref[:3], strict=True):
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
         np.testing.assert_allclose(a[np.isfinite(b)], b[np.isfinite(b)], rtol=1e-9)
+
+
+@pytest.mark.parametrize("wavelength_m", [0.05, 0.12, 0.21, 0.45, 0.9])
+def test_decimated_narrow_envelope_is_within_half_a_percent(wavelength_m):
+    """The envelope formed on the decimated grid (40 samples per wavelength) against the
+    full-rate one: p-p, RMS and amplitude within 0.5 % wherever both are defined."""
+    from corrmeas.analysis.bands import (
+        envelope_decimation,
+        narrow_envelope,
+        narrow_kernel,
+        quantise_wavelength,
+    )
+
+    nk = narrow_kernel(quantise_wavelength(wavelength_m), DX, 0.3, 0.2, 30.0)
+    assert abs(quantise_wavelength(wavelength_m) / wavelength_m - 1) <= 0.0025
+    w, smooth = (500 if wavelength_m < 0.3 else 1500), round(wavelength_m / DX)
+    d = envelope_decimation(wavelength_m, DX, 100, w)
+    assert d == {0.05: 1, 0.12: 2, 0.21: 5, 0.45: 10, 0.9: 20}[wavelength_m]
+    margin = nk.size // 2 + max(w, smooth) + 1
+    margin += -margin % d
+    n = 2 * margin + 19_901
+    rng = np.random.default_rng(3)
+    x = sy.roughness(n, DX, 2e-6, rng) + sy.sine(n, DX, wavelength_m * 1.013, 10e-6)
+    v = np.ones(n, dtype=bool)
+    v[n // 2 : n // 2 + 300] = False
+    x = np.where(v, x, 0.0)
+    bad = np.concatenate(([0], np.cumsum(~v)))
+    full = narrow_envelope(x, bad, nk, w, smooth, margin, 100, 200)
+    dec = narrow_envelope(x, bad, nk, w, smooth, margin, 100, 200, d)
+    for a, b in zip(dec[3:], full[3:], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert full[3].sum() > 50
+    for a, b in zip(dec[:3], full[:3], strict=True):
+        ok = np.isfinite(b)
+        np.testing.assert_allclose(a[ok], b[ok], rtol=5e-3)
+    with pytest.raises(ValueError, match="must divide"):
+        narrow_envelope(x, bad, nk, w, smooth, margin | 1, 100, 200, 2)

@@ -185,3 +185,35 @@ def test_envelopes_only_for_chainable_candidates(seed, monkeypatch):
     assert full.envelopes_computed == len(full._candidates)
     assert res.findings == ref.findings
     assert [f.kind for f in res.findings].count("corrugation") >= 2
+
+
+def test_single_precision_ffts_match_double_precision(run):
+    """The default single-precision FFTs (band filters, section spectra, envelopes)
+    against double precision on the same run: the same findings to 1e-4 relative
+    (chainage to 1 mm), band values to 1e-4 of each band's largest, 1/3-octave levels
+    to 0.01 dB wherever the level is within 100 dB of the section's highest."""
+    from corrmeas.analysis import AnalysisSettings
+
+    p, f32 = run
+    assert AnalysisSettings().fft_float32
+    f64 = analyse(p, AnalysisSettings(fft_float32=False), wheel_circumference_m=C)
+    assert [f.kind for f in f32.findings] == [f.kind for f in f64.findings]
+    for a, b in zip(f32.findings, f64.findings, strict=True):
+        assert a.start_m == pytest.approx(b.start_m, abs=1e-3)
+        assert a.end_m == pytest.approx(b.end_m, abs=1e-3)
+        for name in ("dominant_wavelength_m", "peak_to_peak_um", "rms_um", "depth_um"):
+            va, vb = getattr(a, name), getattr(b, name)
+            assert (va is None) == (vb is None)
+            if va is not None:
+                assert va == pytest.approx(vb, rel=1e-4)
+    np.testing.assert_array_equal(f32.bands.valid, f64.bands.valid)
+    for i in range(f32.bands.ptp_m.shape[0]):
+        ok = f64.bands.valid[i]
+        for x32, x64 in ((f32.bands.ptp_m[i, ok], f64.bands.ptp_m[i, ok]),
+                         (f32.bands.rms_m[i, ok], f64.bands.rms_m[i, ok])):
+            assert not np.array_equal(x32, x64)  # it did run in single precision
+            assert np.max(np.abs(x32 - x64)) < 1e-4 * np.max(np.abs(x64))
+    for a, b in zip(f32.sections, f64.sections, strict=True):
+        if b.valid:
+            near = b.level_db > np.nanmax(b.level_db) - 100.0
+            np.testing.assert_allclose(a.level_db[near], b.level_db[near], rtol=0, atol=0.01)

@@ -176,3 +176,14 @@ def test_trailing_axle_is_placed_at_its_own_chainage():
     # same chainage, same geometry (up to the pulse-quantised odometer, ~1 mm)
     r = np.corrcoef(v0[a], v3[b])[0, 1]
     assert r > 0.99
+
+
+def test_chainage_at_equals_indexing_the_whole_array():
+    """``GeometryPiece.chainage_at`` (what the sinks use) gives exactly the values of
+    ``chainage_m[index]``, for index arrays and slices, in either direction."""
+    _, pieces = _run(FRAMES, [])
+    q = next(x for x in pieces if x.channel == 0)
+    idx = np.array([0, 3, q.grid.values.size - 1])
+    np.testing.assert_array_equal(q.chainage_at(idx), q.chainage_m[idx])
+    np.testing.assert_array_equal(q.chainage_at(slice(None, None, 100)), q.chainage_m[::100])
+    assert q.chainage_at(np.array([0]))[0] == pytest.approx(500.0 - q.grid.x_m[0])

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from corrmeas.analysis import Profile, analyse
+from corrmeas.analysis import AnalysisSettings, Profile, analyse
 from corrmeas.analysis import synthetic as sy
 from corrmeas.errors import ConfigError
 from corrmeas.standards.acceptance import (
@@ -39,11 +39,14 @@ def test_band_traces_equal_the_analyzer_band_output():
     h[90_000:90_500] = np.nan
     p = Profile.from_height(h)
     mine = band_traces(p, block_m=37.0)
-    ref = analyse(p).bands
-    np.testing.assert_array_equal(mine.x_m, ref.x_m)
-    np.testing.assert_array_equal(mine.valid, ref.valid)
-    np.testing.assert_allclose(mine.rms_m[mine.valid], ref.rms_m[ref.valid], rtol=1e-9)
-    np.testing.assert_allclose(mine.ptp_m[mine.valid], ref.ptp_m[ref.valid], rtol=1e-9)
+    # band_traces filters in double precision: equal to the analyzer's double-precision
+    # FFTs to rounding, to its default single-precision ones to 1e-5
+    for fft_float32, rtol in ((False, 1e-9), (True, 1e-5)):
+        ref = analyse(p, AnalysisSettings(fft_float32=fft_float32)).bands
+        np.testing.assert_array_equal(mine.x_m, ref.x_m)
+        np.testing.assert_array_equal(mine.valid, ref.valid)
+        np.testing.assert_allclose(mine.rms_m[mine.valid], ref.rms_m[ref.valid], rtol=rtol)
+        np.testing.assert_allclose(mine.ptp_m[mine.valid], ref.ptp_m[ref.valid], rtol=rtol)
 
 
 @pytest.mark.parametrize(("length_m", "status"), [(4.0, "pass"), (5.0, "fail")])

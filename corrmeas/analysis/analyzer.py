@@ -42,12 +42,16 @@ from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from corrmeas.analysis.bands import (
+    ENVELOPE_DECIMATIONS,
     BandTrace,
     FilterBank,
     analytic_kernel,
     band_kernels,
     block_band_stats,
+    envelope_decimation,
     narrow_envelope,
+    narrow_kernel,
+    quantise_wavelength,
 )
 from corrmeas.analysis.errors import AnalysisInputError
 from corrmeas.analysis.findings import (
@@ -216,7 +220,9 @@ class _Plan:
             ).size
             // 2
         )
-        env_ctx = k_env + max(max(half_windows), round(longest / dx)) + 1
+        # (+ the most the first envelope centre moves to land on a decimated grid)
+        env_ctx = k_env + max(max(half_windows), round(longest / dx)) + 1 + max(
+            ENVELOPE_DECIMATIONS)
         # a candidate's envelope reaches half a section before its section, and is
         # computed once the next two sections are known (``_resolve``): up to one
         # section after its block, so the block keeps one section more before it
@@ -224,6 +230,7 @@ class _Plan:
         env_after = 6 * quarter + env_ctx
         dm = dip_margin(s, dx)
         nfft = fft_length(sec, s.zero_padding)
+        fdt = np.float32 if s.fft_float32 else np.float64
         return cls(
             dx,
             step,
@@ -241,10 +248,12 @@ class _Plan:
             after=max(band_margin, env_after, sec, dm) + 1,
             nfft=nfft,
             spectra=SectionGrid.make(
-                sec, dx, nfft, _highest_wavenumber(s, sec * dx, nfft * dx, circumference_m)
+                sec, dx, nfft, _highest_wavenumber(s, sec * dx, nfft * dx, circumference_m),
+                fdt,
             ),
             bank=FilterBank(
-                kernels, block + 2 * band_margin, block - step + 2 * max(half_windows) + 1
+                kernels, block + 2 * band_margin, block - step + 2 * max(half_windows) + 1,
+                fdt,
             ),
             band_k_lo=np.array([b.k_lo for b in s.bands]),
             band_k_hi=np.array([b.k_hi for b in s.bands]),
@@ -651,7 +660,7 @@ class Analyzer:
         plan = self._require_plan()
         s = self.settings
         h, v, _ = blk.get(start, start + plan.sec)
-        psd = periodogram(h, plan.dx, v, nfft=plan.nfft)
+        psd = periodogram(h, plan.dx, v, nfft=plan.nfft, fft_dtype=plan.spectra.fft_dtype)
         band_power = psd.power_between(plan.band_k_lo, plan.band_k_hi)
         k_dom = dominant_wavenumber(psd, plan.k_dom_lo, plan.k_dom_hi)
         present_k: FloatArray | None = None
@@ -745,10 +754,19 @@ class Analyzer:
             del self._wavelengths[j]
 
     def _envelope(self, start: int, wavelength_m: float, band: int) -> Envelope:
+        """The candidate's narrow-band envelope, from half a section before it to half
+        a section after it, at the output step.
+
+        The kernel is designed for the wavelength rounded to a 0.5 % grid
+        (:func:`~corrmeas.analysis.bands.quantise_wavelength`; shared by the sections
+        of a corrugation), and the narrow-band signal is formed on a grid decimated as
+        far as 40 samples per wavelength allow
+        (:func:`~corrmeas.analysis.bands.envelope_decimation`).
+        """
         plan = self._require_plan()
         s = self.settings
-        kern = analytic_kernel(
-            wavelength_m,
+        nk = narrow_kernel(
+            quantise_wavelength(wavelength_m),
             plan.dx,
             s.narrow_halfwidth_rel,
             s.narrow_transition_rel,
@@ -756,14 +774,17 @@ class Analyzer:
         )
         w = plan.half_windows[band]
         smooth = max(round(wavelength_m / plan.dx), 1)  # amplitude averaged over 2 λ
+        d = envelope_decimation(wavelength_m, plan.dx, plan.step, w) if s.envelope_decimate else 1
         first = start - 2 * plan.quarter
         centres = np.arange(first, start + 6 * plan.quarter, plan.step, dtype=np.intp)
-        margin = kern.size // 2 + max(w, smooth) + 1
+        margin = nk.size // 2 + max(w, smooth) + 1
+        margin += -margin % d  # the first centre on the decimated grid
         lo = first - margin
         hi = int(centres[-1]) + margin + 1
         h, v, _ = self._get(lo, hi)
         ptp, rms, amp, ok_w, ok_a = narrow_envelope(
-            h, _bad_counts(v), kern, w, smooth, margin, plan.step, centres.size
+            h, _bad_counts(v), nk, w, smooth, margin, plan.step, centres.size, d,
+            plan.spectra.fft_dtype,
         )
         return Envelope(first, plan.step, rms, ptp, amp, ok_w, ok_a)
 

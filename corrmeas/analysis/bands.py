@@ -39,6 +39,7 @@ convolution and with the moving values taken only at the output points. They equ
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -518,10 +519,14 @@ class FilterBank:
         Segment length, samples.
     span : int, optional
         Length of the output range usually asked for (sets the FFT length).
+    dtype : {numpy.float64, numpy.float32}, optional
+        Precision of the FFTs and of the filtered segments (float32: about half the
+        time; rounding ~1e-7 of the segment's largest component).
     """
 
     def __init__(
-        self, kernels: Sequence[NDArray[np.generic]], length: int, span: int | None = None
+        self, kernels: Sequence[NDArray[np.generic]], length: int, span: int | None = None,
+        dtype: type[np.floating] = np.float64,
     ) -> None:
         from scipy import fft
 
@@ -541,8 +546,10 @@ class FilterBank:
             if K:
                 h[-K:] = k[:K]
             spectra.append(fft.rfft(h, workers=1))
-        self._spectra = tuple(spectra)
-        self._stacked = np.array(spectra).reshape(len(spectra), self.n_fft // 2 + 1)
+        self.dtype = np.dtype(dtype)
+        cdt = np.result_type(self.dtype, np.complex64)
+        self._spectra = tuple(np.asarray(sp, dtype=cdt) for sp in spectra)
+        self._stacked = np.array(spectra, dtype=cdt).reshape(len(spectra), self.n_fft // 2 + 1)
         self._fft = fft
 
     def filter(self, x: FloatArray, lo: int = 0, hi: int | None = None) -> list[FloatArray]:
@@ -560,10 +567,10 @@ class FilterBank:
         hi = min(hi, self.length)
         f = self._fft
         Km, P, N = self.k_max, self.piece, self.n_fft
-        out = np.empty((len(self._spectra), self.length))
+        out = np.empty((len(self._spectra), self.length), dtype=self.dtype)
         out[:, :lo] = 0.0
         out[:, hi:] = 0.0
-        piece = np.zeros(N)
+        piece = np.zeros(N, dtype=self.dtype)
         Y = np.empty_like(self._stacked)
         for s0 in range(lo, hi, P):
             s1 = min(s0 + P, hi)
@@ -730,21 +737,118 @@ def _support(
     )
 
 
+#: Decimation factors the narrow-band envelope may use: divisors of the 100-sample output
+#: step (and of the 500/1500-sample band half-windows), so output points and windows fall
+#: on the decimated grid exactly.
+ENVELOPE_DECIMATIONS: tuple[int, ...] = (1, 2, 4, 5, 10, 20, 25, 50, 100)
+
+#: Least number of decimated samples per wavelength: the sampled peak of a sine lies
+#: within 1 − cos(π/40) = 0.3 % of its true peak.
+ENVELOPE_SAMPLES_PER_WAVELENGTH = 40
+
+
+def envelope_decimation(wavelength_m: float, dx_m: float, step: int, *windows: int) -> int:
+    """The largest factor D of :data:`ENVELOPE_DECIMATIONS` that divides ``step`` and every
+    window half-length, with at least 40 samples per wavelength at ``D·dx_m``, and the
+    narrow band (up to 1.5 k) below the decimated Nyquist wavenumber."""
+    best = 1
+    for d in ENVELOPE_DECIMATIONS:
+        if step % d or any(w % d for w in windows):
+            continue
+        if wavelength_m / (d * dx_m) >= ENVELOPE_SAMPLES_PER_WAVELENGTH:
+            best = max(best, d)
+    return best
+
+
+class NarrowKernel:
+    """An :func:`analytic_kernel` with its even and odd half-spectra per FFT length
+    (cached: the envelopes of one corrugation's sections share them)."""
+
+    def __init__(self, kernel: NDArray[np.complex128]) -> None:
+        self.kernel = kernel
+        self._spectra: dict[tuple[int, str], tuple[FloatArray, FloatArray]] = {}
+
+    @property
+    def size(self) -> int:
+        return int(self.kernel.size)
+
+    def spectra(
+        self, n_fft: int, dtype: type[np.floating] = np.float64
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(Re, Im)`` response for the real and imaginary output parts (see
+        :func:`narrow_envelope`), ``n_fft // 2 + 1`` lines each, in ``dtype``."""
+        key = (n_fft, np.dtype(dtype).str)
+        got = self._spectra.get(key)
+        if got is None:
+            from scipy import fft
+
+            K = self.kernel.size // 2
+            half = n_fft // 2 + 1
+            hk = np.zeros(half, dtype=np.complex128)
+            hk[: min(K + 1, half)] = self.kernel[K : K + half]
+            H = fft.hfft(hk, n_fft, workers=1)
+            Hm = np.empty(half)
+            Hm[0] = H[0]
+            Hm[1:] = H[: n_fft - half : -1]  # H at −f
+            got = (np.asarray(0.5 * (H[:half] + Hm), dtype=dtype),
+                   np.asarray(0.5 * (H[:half] - Hm), dtype=dtype))
+            if len(self._spectra) >= 4:
+                self._spectra.clear()
+            self._spectra[key] = got
+        return got
+
+
+@lru_cache(maxsize=128)
+def narrow_kernel(
+    wavelength_m: float,
+    dx_m: float,
+    halfwidth_rel: float,
+    transition_rel: float,
+    attenuation_db: float,
+) -> NarrowKernel:
+    """:func:`analytic_kernel` as a :class:`NarrowKernel`, cached by its arguments."""
+    k = analytic_kernel(wavelength_m, dx_m, halfwidth_rel, transition_rel, attenuation_db)
+    k.flags.writeable = False
+    return NarrowKernel(k)
+
+
+#: Relative step of the wavelengths the analyzer designs narrow-band kernels for: a
+#: peak's wavelength is rounded to this geometric grid (at most 0.25 % off, on a band
+#: flat to ±3 % within ±20 %), so the sections of one corrugation share the kernel.
+NARROW_WAVELENGTH_STEP_REL = 0.005
+
+
+def quantise_wavelength(wavelength_m: float) -> float:
+    """``wavelength_m`` rounded to the geometric grid of :data:`NARROW_WAVELENGTH_STEP_REL`."""
+    r = math.log1p(NARROW_WAVELENGTH_STEP_REL)
+    return float(math.exp(round(math.log(wavelength_m) / r) * r))
+
+
 def narrow_envelope(
     x: FloatArray,
     bad: NDArray[np.int64] | None,
-    kernel: NDArray[np.complex128],
+    kernel: NDArray[np.complex128] | NarrowKernel,
     half_window: int,
     smooth_half: int,
     first: int,
     step: int,
     count: int,
+    decimate: int = 1,
+    dtype: type[np.floating] = np.float64,
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, BoolArray]:
     """:func:`envelope_stats` at the centres ``first + i·step`` (``i < count``) of a segment.
 
     The narrow-band signal comes from one FFT convolution of the whole segment and
     the windowed values from per-step tiles; equal to :func:`envelope_stats` to
     rounding.
+
+    With ``decimate`` = D > 1 the narrow-band signal is formed only at every D-th
+    sample (the inverse FFTs are D times shorter: the band lies far below the
+    decimated Nyquist wavenumber, and the kernel's stop band beyond it is dropped
+    instead of leaking in at −30 dB); ``first``, ``step`` and ``half_window`` must be
+    multiples of D, and the amplitude average spans ``2·round(smooth_half/D) + 1``
+    decimated samples. Choose D with :func:`envelope_decimation`: at ≥ 40 samples
+    per wavelength the sampled p-p is within 0.3 % of the continuous one.
 
     Parameters
     ----------
@@ -753,12 +857,17 @@ def narrow_envelope(
     bad : ndarray of int or None
         Cumulative count of unusable samples of the segment, 0 prepended (None:
         all usable).
-    kernel : ndarray of complex
-        From :func:`analytic_kernel`.
+    kernel : ndarray of complex or NarrowKernel
+        From :func:`analytic_kernel` (or :func:`narrow_kernel`).
     half_window, smooth_half : int
         Half-lengths of the p-p/RMS window and of the amplitude average.
     first, step, count : int
         Output points (segment indices).
+    decimate : int
+        D (1: every sample).
+    dtype : {numpy.float64, numpy.float32}
+        Precision of the FFTs (float32: rounding ~1e-7 of the segment's largest
+        component).
 
     Returns
     -------
@@ -767,11 +876,16 @@ def narrow_envelope(
     """
     from scipy import fft
 
+    nk = kernel if isinstance(kernel, NarrowKernel) else NarrowKernel(kernel)
+    D = int(decimate)
     n = x.size
-    K = kernel.size // 2
+    K = nk.size // 2
     W = int(half_window)
     S = int(smooth_half)
     M = max(W, S)
+    if D < 1 or first % D or step % D or W % D:
+        raise ValueError(f"decimate={D} must divide first={first}, step={step} and "
+                         f"half_window={W}")
     centres = first + step * np.arange(count, dtype=np.intp)
     ok_w = _support(bad, centres, K + W, n)
     ok_a = _support(bad, centres, K + S, n)
@@ -782,31 +896,32 @@ def narrow_envelope(
         return ptp, rms, amp, ok_w, ok_a
     lo = max(int(centres[0]) - M - K, 0)
     hi = min(int(centres[-1]) + M + K + 1, n)
-    if hi - lo < kernel.size + 2 * M or not ok_a.any():
+    if hi - lo < nk.size + 2 * M or not ok_a.any():
         return ptp, rms, amp, ok_w & False, ok_a & False
-    N = fft_size(n)
-    if kernel.size > N:
-        raise ConfigError(f"kernel of {kernel.size} taps does not fit a {n}-sample segment")
+    N = fft_size(n) if D == 1 else D * fft_size(-(-n // D))
+    if nk.size > N:
+        raise ConfigError(f"kernel of {nk.size} taps does not fit a {n}-sample segment")
     # the centred kernel is Hermitian (2·lp(n)·e^{iωn}, lp even): its spectrum H is real,
     # and the real and imaginary parts of the output are two real convolutions, with the
     # even and the odd part of H
-    half = N // 2 + 1
-    hk = np.zeros(half, dtype=np.complex128)
-    hk[: min(K + 1, half)] = kernel[K : K + half]
-    H = fft.hfft(hk, N, workers=1)
-    Hm = np.empty(half)
-    Hm[0] = H[0]
-    Hm[1:] = H[: N - half : -1]  # H at −f
-    R = fft.rfft(x, N, workers=1)
-    y = fft.irfft(R * (0.5 * (H[:half] + Hm)), N, workers=1, overwrite_x=True)[:n]
-    yi = fft.irfft(R * (-0.5j * (H[:half] - Hm)), N, workers=1, overwrite_x=True)[:n]
+    He, Ho = nk.spectra(N, dtype)
+    Nd = N // D
+    lines = Nd // 2 + 1
+    R = fft.rfft(np.asarray(x, dtype=dtype), N, workers=1)[:lines]
+    if D > 1:
+        R *= 1.0 / D  # y[j·D] is the inverse FFT of length N/D of the lines below N/(2D)
+    y = fft.irfft(R * He[:lines], Nd, workers=1, overwrite_x=True)[: -(-n // D)]
+    yi = fft.irfft(R * (-1j * Ho[:lines]), Nd, workers=1, overwrite_x=True)[: -(-n // D)]
     ya = np.hypot(y, yi)
+    y = np.asarray(y, dtype=np.float64)
+    Wd, Sd = W // D, max(round(S / D), 0)
     if ok_w.any():
-        size = 2 * W + 1
-        mx, mn, sq = window_extremes_and_power(y, first - W, step, count, size)
+        size = 2 * Wd + 1
+        mx, mn, sq = window_extremes_and_power(y, (first - W) // D, step // D, count, size)
         ms = sq / size
         ptp[ok_w] = (mx - mn)[ok_w]
         rms[ok_w] = np.sqrt(np.maximum(ms, 0.0))[ok_w]
-    a = window_sum(ya, first - S, step, count, 2 * S + 1) / (2 * S + 1)
+    a0 = first // D - Sd
+    a = window_sum(ya, a0, step // D, count, 2 * Sd + 1) / (2 * Sd + 1)
     amp[ok_a] = a[ok_a]
     return ptp, rms, amp, ok_w, ok_a

@@ -47,6 +47,10 @@ class AnalysisSettings:
         every sample; below 1 the gaps are zero-filled and the power corrected).
     zero_padding : int
         FFT length = this × next power of two of the section length (4).
+    fft_float32 : bool
+        Run the band filters', the section spectra's and the envelopes' FFTs in single
+        precision (True: ~1.8× faster FFTs; each result's rounding is ~1e-7 of the
+        largest component it holds, tested against double precision).
     third_octave_shortest_m, third_octave_longest_m : float
         Range of the 1/3-octave levels per section (10 mm – 1 m).
     corrugation_min_ptp_m : float
@@ -85,6 +89,10 @@ class AnalysisSettings:
         wide: flat (±3 %) within ±20 %, so a ±5 % wavelength drift passes.
     narrow_attenuation_db : float
         Its stop-band attenuation (30 dB); this sets its length, about 7.7 λ.
+    envelope_decimate : bool
+        Form the narrow-band signal on a grid decimated to 40 samples per wavelength
+        (True; p-p within 0.3 % of the full-rate one, 3–10× fewer samples for the
+        long wavelengths) instead of at every sample.
     severity_ptp_m : tuple of (float, float)
         Per band, the peak-to-peak at which a corrugation becomes "medium" and
         "high". Default: the p-p of a sine at the Grassie RMS criterion, and twice
@@ -153,6 +161,7 @@ class AnalysisSettings:
     section_m: float = 10.0
     section_min_valid_fraction: float = 1.0
     zero_padding: int = 4
+    fft_float32: bool = True
     third_octave_shortest_m: float = 0.01
     third_octave_longest_m: float = 1.0
     corrugation_min_ptp_m: float = 6e-6
@@ -167,6 +176,7 @@ class AnalysisSettings:
     narrow_halfwidth_rel: float = 0.3
     narrow_transition_rel: float = 0.2
     narrow_attenuation_db: float = 30.0
+    envelope_decimate: bool = True
     severity_ptp_m: tuple[tuple[float, float], ...] = _grassie_severity()
     dip_min_depth_m: float = 50e-6
     dip_relative_factor: float = 2.5

@@ -94,6 +94,7 @@ def periodogram(
     valid: ArrayLike | None = None,
     *,
     nfft: int | None = None,
+    fft_dtype: type[np.floating] = np.float64,
 ) -> Psd:
     """Hann-windowed, linearly detrended periodogram.
 
@@ -110,6 +111,9 @@ def periodogram(
         "finite".
     nfft : int, optional
         FFT length ≥ n (zero-padding); defaults to n.
+    fft_dtype : {numpy.float64, numpy.float32}, optional
+        Precision of the FFT alone (the detrending, window and the PSD are float64);
+        float32 puts a rounding floor ~1e-14 below the largest line's density.
 
     Returns
     -------
@@ -132,8 +136,8 @@ def periodogram(
     y = np.where(v, h - (hv.mean() + slope * (t - tm)), 0.0)
     w = _hann(n) * v
     s2 = float(np.sum(w * w))
-    X = scipy.fft.rfft(y * w, nfft, workers=1)
-    dens = (np.abs(X) ** 2) * (2.0 * dx_m / s2)
+    X = scipy.fft.rfft(np.asarray(y * w, dtype=fft_dtype), nfft, workers=1)
+    dens = (np.abs(X).astype(np.float64) ** 2) * (2.0 * dx_m / s2)
     dens[0] *= 0.5
     if nfft % 2 == 0:
         dens[-1] *= 0.5
@@ -555,9 +559,11 @@ class SectionGrid:
     t_denominator: float
     wavenumber_per_m: FloatArray
     edges: FloatArray
+    fft_dtype: type[np.floating] = np.float64
 
     @classmethod
-    def make(cls, n: int, dx_m: float, nfft: int, k_max_per_m: float) -> SectionGrid:
+    def make(cls, n: int, dx_m: float, nfft: int, k_max_per_m: float,
+             fft_dtype: type[np.floating] = np.float64) -> SectionGrid:
         """Constants for sections of ``n`` samples; lines up to ``k_max_per_m`` are kept."""
         if nfft < n or n < 3:
             raise AnalysisInputError(f"nfft={nfft} must be >= the section length {n} >= 3")
@@ -583,6 +589,7 @@ class SectionGrid:
             float(np.sum((t - tm) ** 2)),
             k,
             edges,
+            fft_dtype,
         )
 
 
@@ -635,6 +642,8 @@ def section_spectra(height_m: FloatArray, grid: SectionGrid) -> SectionSpectra:
     mean = h.mean(axis=1)
     step = min(_FFT_ROWS, max(rows, 1))
     ybuf = np.empty((step, grid.n))
+    single = np.dtype(grid.fft_dtype) == np.float32
+    fbuf = np.empty((step, grid.n), dtype=np.float32) if single else ybuf
     for r in range(0, rows, step):  # a few rows at a time, so that the buffers stay in cache
         m = min(step, rows - r)
         hc = h[r : r + m]
@@ -648,8 +657,15 @@ def section_spectra(height_m: FloatArray, grid: SectionGrid) -> SectionSpectra:
         y += mc
         np.subtract(hc, y, out=y)
         y *= grid.window
-        X = scipy.fft.rfft(y, grid.nfft, axis=-1, workers=1)[:, : grid.lines]
-        d = np.abs(X, out=dens[r : r + m])
+        if single:  # the FFT alone in single precision (as periodogram's fft_dtype)
+            f = fbuf[:m]
+            f[...] = y
+            X = scipy.fft.rfft(f, grid.nfft, axis=-1, workers=1)[:, : grid.lines]
+            d = dens[r : r + m]
+            d[...] = np.abs(X)
+        else:
+            X = scipy.fft.rfft(y, grid.nfft, axis=-1, workers=1)[:, : grid.lines]
+            d = np.abs(X, out=dens[r : r + m])
         d *= d
         d *= scale
         d[:, 0] *= 0.5

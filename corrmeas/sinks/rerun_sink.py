@@ -294,11 +294,12 @@ class RerunSink:
         for p in pieces:
             step = max(1, round(self.display_step_m / p.grid.dx_m))
             idx, val = decimate_extreme(p.grid.values, step)
-            ch_m = p.chainage_m[idx]
+            ch_m = p.chainage_at(idx)
             self._scalars(self._entity(p.channel, p.rail, "geometry_um"), ch_m, val * 1e6)
             if p.channel == self.rails[0][0]:
                 sp = max(1, round(0.1 / p.grid.dx_m))
-                self._scalars("speed_kmh", p.chainage_m[::sp], p.grid.speed_ms[::sp] * 3.6)
+                self._scalars("speed_kmh", p.chainage_at(slice(None, None, sp)),
+                              p.grid.speed_ms[::sp] * 3.6)
 
     def scalars(self, ch: int, rail: str, leaf: str, chainage_m: NDArray[np.float64],
                 values: NDArray[Any], decimate: int = 1) -> None:
