@@ -72,8 +72,19 @@ class Summary:
     distance_m: float = 0.0
     damage: str | None = None
     findings: dict[str, int] = field(default_factory=dict)  # count per kind
-    grinding_stretches: int = 0
-    grinding_m: float = 0.0
+    # per rail: the union of its channels' grinding rows (both axles of a rail measure
+    # the same rail: a stretch both flag is one stretch, not two)
+    grinding_rails: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def grinding_stretches(self) -> int:
+        """Stretches to grind, over all rails."""
+        return sum(int(r["stretches"]) for r in self.grinding_rails.values())
+
+    @property
+    def grinding_m(self) -> float:
+        """Rail length to grind, m, over all rails."""
+        return sum(float(r["length_m"]) for r in self.grinding_rails.values())
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -88,7 +99,8 @@ class Summary:
             "distance_m": self.distance_m,
             "damage": self.damage,
             "findings": self.findings,
-            "grinding": {"stretches": self.grinding_stretches, "length_m": self.grinding_m},
+            "grinding": {"stretches": self.grinding_stretches, "length_m": self.grinding_m,
+                         "rails": self.grinding_rails},
         }
 
     def paragraph(self) -> str:
@@ -104,8 +116,10 @@ class Summary:
         found = ", ".join(f"{k} {v}" for k, v in sorted(self.findings.items())) or "none"
         text += f" Findings: {found}."
         if self.grinding_stretches:
-            text += (f" To grind: {self.grinding_stretches} stretch(es), "
-                     f"{self.grinding_m:.1f} m (criteria grassie-rms; `corrmeas report` for "
+            per_rail = "; ".join(
+                f"{rail} rail {r['stretches']} stretch(es), {r['length_m']:.1f} m"
+                for rail, r in sorted(self.grinding_rails.items()) if r["stretches"])
+            text += (f" To grind: {per_rail} (criteria grassie-rms; `corrmeas report` for "
                      "the list).")
         if self.damage:
             text += f" Damage: {self.damage}."
@@ -289,8 +303,7 @@ class Session:
         for _, f in self.findings:
             kinds[f.kind] = kinds.get(f.kind, 0) + 1
         self.summary.findings = kinds
-        self.summary.grinding_stretches = len(self.grinding)
-        self.summary.grinding_m = sum(abs(r.end_m - r.start_m) for r in self.grinding)
+        self.summary.grinding_rails = grinding_per_rail(self.grinding)
         p = self.pipeline
         s = self.summary
         s.frames_in = p.decoder.frames_in
@@ -375,6 +388,34 @@ class Session:
         }
         path.write_text(json.dumps(report, indent=2, allow_nan=False, default=_jsonable) + "\n",
                         encoding="utf-8")
+
+
+def grinding_per_rail(rows: list[GrindingRow]) -> dict[str, dict[str, Any]]:
+    """Per rail, the union of its rows' chainage intervals: ``stretches`` (disjoint
+    pieces), ``length_m`` and the ``channels`` that flagged any of it.
+
+    >>> r = lambda ch, a, b: GrindingRow("left", ch, a, b, "30-100mm", "rms", 9e-6, 7e-6,
+    ...                                  1.0, ("c",), ("profile",))
+    >>> grinding_per_rail([r(0, 2000.0, 2400.0), r(2, 2000.2, 2400.1), r(0, 3000.0, 3010.0)])
+    {'left': {'stretches': 2, 'length_m': 410.1, 'channels': [0, 2]}}
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for rail in sorted({r.rail for r in rows}):
+        mine = sorted((min(r.start_m, r.end_m), max(r.start_m, r.end_m)) for r in rows
+                      if r.rail == rail)
+        pieces: list[list[float]] = []
+        for a, b in mine:
+            if pieces and a <= pieces[-1][1]:
+                pieces[-1][1] = max(pieces[-1][1], b)
+            else:
+                pieces.append([a, b])
+        out[rail] = {
+            "stretches": len(pieces),
+            "length_m": round(sum(b - a for a, b in pieces), 6),
+            "channels": sorted({r.channel for r in rows if r.rail == rail
+                                and r.channel is not None}),
+        }
+    return out
 
 
 def finding_dict(channel: int, f: Finding) -> dict[str, Any]:

@@ -141,3 +141,28 @@ def test_csv_has_the_header_and_si_and_um_cells(tmp_path):
 def _finding_row():
     return GrindingRow("right", None, 200.0, 230.0, "30-100mm", "ptp", 25e-6, 19.8e-6, None,
                        ("finding",), ("findings",), 0.05)
+
+
+def test_summary_counts_a_stretch_both_axles_flag_once():
+    """Both axles of a rail run over the same rail: the run summary merges their rows per
+    rail (interval union), so one corrugated 400 m stretch seen by channels 0 and 2 is
+    one stretch of 400 m to grind on the left rail, not two of 800 m."""
+    from corrmeas.session import Summary, grinding_per_rail
+
+    def row(rail, ch, a, b):
+        return GrindingRow(rail, ch, a, b, "30-100mm", "rms", 14e-6, 7e-6, 1.0, ("c",),
+                           ("profile",))
+
+    rows = [row("left", 0, 2000.0, 2400.0), row("left", 2, 2000.5, 2399.5),
+            row("right", 1, 500.0, 510.0), row("right", 3, 505.0, 520.0),
+            row("right", 1, 900.0, 905.0)]
+    per_rail = grinding_per_rail(rows)
+    assert per_rail == {
+        "left": {"stretches": 1, "length_m": 400.0, "channels": [0, 2]},
+        "right": {"stretches": 2, "length_m": 25.0, "channels": [1, 3]},
+    }
+    s = Summary("run.mcap", grinding_rails=per_rail, speed_ms={"min": 1, "max": 2, "mean": 1.5})
+    assert (s.grinding_stretches, s.grinding_m) == (3, 425.0)
+    assert s.as_dict()["grinding"]["stretches"] == 3
+    assert ("To grind: left rail 1 stretch(es), 400.0 m; right rail 2 stretch(es), 25.0 m"
+            in s.paragraph())
