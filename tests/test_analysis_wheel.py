@@ -79,3 +79,22 @@ def test_wheel_lines_from_profile():
 def test_circumference_must_be_resolvable():
     with pytest.raises(AnalysisInputError, match="circumference"):
         wheel_lines_from_profile(_run(5), 5.0, AnalysisSettings())
+
+
+def test_corrugation_next_to_a_wheel_line_keeps_it_out_of_its_narrow_band():
+    """A 0.45 m, 15 µm corrugation on a run with an 8th-order wheel polygon (C/8 =
+    0.3625 m, 10 µm p-p): the line lies 24 % from the patch's wavenumber, inside the
+    default narrow band (stop band from ±40 %). The two beat in the envelope and the
+    patch failed the persistence test (missed on seeds 4 and 5 at 6, 10 and 16 µm p-p
+    before the band was narrowed around present wheel lines); it is found, measured and
+    bounded as without the polygon, and the polygon is the wheel finding."""
+    oor = sy.sine(N, DX, C / 8, 5e-6)
+    corr = sy.corrugation_patch(N, DX, 80.0, 140.0, 0.45, 15e-6)
+    res = analyse(_run(5, oor, corr), wheel_circumference_m=C)
+    assert sorted(f.kind for f in res.findings) == ["corrugation", "wheel"]
+    (corr_f,) = [f for f in res.findings if f.kind == "corrugation"]
+    assert corr_f.dominant_wavelength_m == pytest.approx(0.45, rel=0.02)
+    assert corr_f.peak_to_peak_um == pytest.approx(15.0, rel=0.15)
+    assert (corr_f.start_m, corr_f.end_m) == pytest.approx((10_080.0, 10_140.0), abs=1.0)
+    (wheel,) = [f for f in res.findings if f.kind == "wheel"]
+    assert wheel.harmonics == (8,)

@@ -188,6 +188,7 @@ class _Plan:
     band_margin: int
     env_before: int
     env_after: int
+    env_kernel_half: int
     dip_margin: int
     before: int
     after: int
@@ -243,6 +244,7 @@ class _Plan:
             band_margin,
             env_before,
             env_after,
+            k_env,
             dm,
             before=max(band_margin, env_before, dm) + 1,
             after=max(band_margin, env_after, sec, dm) + 1,
@@ -306,7 +308,7 @@ class Analyzer:
         self._candidates: list[CorrugationCandidate] = []
         # candidates whose neighbours (two sections either side) are not all known yet:
         # (section, start, peak, speed, wheel row); and the peak wavelengths per section
-        self._waiting: list[tuple[int, int, SpectralPeak, float | None, int]] = []
+        self._waiting: list[_Waiting] = []
         self._wavelengths: dict[int, list[float]] = {}
         self._envelopes_computed = 0
         self._envelopes = EnvelopeStore()  # on disk: memory does not grow with the run
@@ -610,7 +612,8 @@ class Analyzer:
             wheel_row = -1
             if wheel_pw is not None and wheel_bg is not None:
                 wheel_row = self._add_wheel_row(wheel_pw[i], wheel_bg[i], start, speed)
-            self._add_candidates(index, start, peaks[i], speed, wheel_row)
+            self._add_candidates(index, start, peaks[i], speed, wheel_row,
+                                 () if present is None else tuple(present[i][0].tolist()))
             kd = float(k_dom[i])
             out.append(
                 self._summary(
@@ -674,7 +677,8 @@ class Analyzer:
             present_p = pw[present]
             row = self._add_wheel_row(pw, bg, start, speed)
         peaks, best_lam, best_conc = spectral_peaks(psd, s.bands, s, present_k, present_p)
-        self._add_candidates(index, start, peaks, speed, row)
+        self._add_candidates(index, start, peaks, speed, row,
+                             () if present_k is None else tuple(present_k.tolist()))
         return self._summary(
             index, start, frac, speed, True, 1.0 / k_dom if k_dom > 0 else math.nan,
             band_power, best_lam, best_conc, band_levels(psd, self._levels),
@@ -697,9 +701,10 @@ class Analyzer:
         peaks: list[SpectralPeak],
         speed: float | None,
         wheel_row: int,
+        wheel_k: tuple[float, ...] = (),
     ) -> None:
         for pk in peaks:
-            self._waiting.append((index, start, pk, speed, wheel_row))
+            self._waiting.append((index, start, pk, speed, wheel_row, wheel_k))
             self._wavelengths.setdefault(index, []).append(1.0 / pk.wavenumber_per_m)
 
     @property
@@ -736,16 +741,16 @@ class Analyzer:
         """
         plan = self._require_plan()
         known = -(-(self._next_block * plan.block) // plan.hop)  # sections started so far
-        keep: list[tuple[int, int, SpectralPeak, float | None, int]] = []
+        keep: list[_Waiting] = []
         for item in self._waiting:
-            index, start, pk, speed, wheel_row = item
+            index, start, pk, speed, wheel_row, wheel_k = item
             if not final and index + 2 >= known:
                 keep.append(item)
                 continue
             lam = 1.0 / pk.wavenumber_per_m
             env: Envelope | StoredEnvelope | None = None
             if self._chainable(index, lam):
-                env = self._envelopes.put(self._envelope(start, lam, pk.band))
+                env = self._envelopes.put(self._envelope(start, lam, pk.band, wheel_k))
                 self._envelopes_computed += 1
             self._candidates.append(CorrugationCandidate(index, start, pk, env, speed, wheel_row))
         self._waiting = keep
@@ -753,7 +758,8 @@ class Analyzer:
         for j in [j for j in self._wavelengths if j < first]:
             del self._wavelengths[j]
 
-    def _envelope(self, start: int, wavelength_m: float, band: int) -> Envelope:
+    def _envelope(self, start: int, wavelength_m: float, band: int,
+                  wheel_k: tuple[float, ...] = ()) -> Envelope:
         """The candidate's narrow-band envelope, from half a section before it to half
         a section after it, at the output step.
 
@@ -761,15 +767,19 @@ class Analyzer:
         (:func:`~corrmeas.analysis.bands.quantise_wavelength`; shared by the sections
         of a corrugation), and the narrow-band signal is formed on a grid decimated as
         far as 40 samples per wavelength allow
-        (:func:`~corrmeas.analysis.bands.envelope_decimation`).
+        (:func:`~corrmeas.analysis.bands.envelope_decimation`). A wheel line present
+        in the section (``wheel_k``) inside the default band is kept out of it by a
+        narrower band (:meth:`_narrow_band`): else the two components beat, and the
+        patch fails the persistence test.
         """
         plan = self._require_plan()
         s = self.settings
+        hw, tr = self._narrow_band(1.0 / wavelength_m, wheel_k)
         nk = narrow_kernel(
             quantise_wavelength(wavelength_m),
             plan.dx,
-            s.narrow_halfwidth_rel,
-            s.narrow_transition_rel,
+            hw,
+            tr,
             s.narrow_attenuation_db,
         )
         w = plan.half_windows[band]
@@ -787,6 +797,34 @@ class Analyzer:
             plan.spectra.fft_dtype,
         )
         return Envelope(first, plan.step, rms, ptp, amp, ok_w, ok_a)
+
+    def _narrow_band(self, k: float, wheel_k: tuple[float, ...]) -> tuple[float, float]:
+        """Half-width and transition (relative to ``k``) of a candidate's narrow band.
+
+        The defaults (±30 %, transitions 0.2·k: the stop band from ±40 %) unless a wheel
+        line lies between 10 % and 40 % of ``k`` away. Then the transitions halve
+        (0.1·k) and the half-width shrinks to keep the stop band (30 dB) 2 % short of
+        the nearest line: flat to within ``half-width − 5 %`` either side, at least ±5 %
+        (the patch tolerance). Not narrower than ±10 %, and only if the longer kernel
+        fits the analysis context; otherwise the defaults.
+        """
+        s = self.settings
+        hw, tr = s.narrow_halfwidth_rel, s.narrow_transition_rel
+        reach = hw + 0.5 * tr
+        gaps = [abs(kw / k - 1.0) for kw in wheel_k]
+        near = [g for g in gaps if 0.1 < g < reach]
+        if not near:
+            return hw, tr
+        tr2 = 0.5 * tr
+        hw2 = min(near) - 0.5 * tr2 - 0.02
+        if hw2 < 0.1:
+            return hw, tr
+        plan = self._require_plan()
+        taps = narrow_kernel(quantise_wavelength(1.0 / k), plan.dx, hw2, tr2,
+                             s.narrow_attenuation_db).size
+        if taps // 2 > plan.env_kernel_half:
+            return hw, tr
+        return hw2, tr2
 
     def _dip_block(self, blk: _Block, b0: int, b1: int) -> None:
         plan = self._require_plan()
@@ -812,6 +850,9 @@ def _bad_counts(v: BoolArray) -> NDArray[np.int64] | None:
 
 
 _Getter = Callable[[int, int], tuple[FloatArray, BoolArray, FloatArray]]
+#: A candidate waiting for its neighbours: (section, start, peak, speed, wheel row,
+#: the wheel lines present in its section, 1/m)
+_Waiting = tuple[int, int, SpectralPeak, float | None, int, tuple[float, ...]]
 
 
 class _Block:
