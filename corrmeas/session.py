@@ -21,6 +21,7 @@ import numpy as np
 
 from corrmeas import __version__, allocator
 from corrmeas.analysis import Finding, Spectrogram
+from corrmeas.analysis.axles import seen_by
 from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
@@ -72,6 +73,9 @@ class Summary:
     distance_m: float = 0.0
     damage: str | None = None
     findings: dict[str, int] = field(default_factory=dict)  # count per kind
+    # per kind, the findings that another axle of their rail found too (rails with
+    # more than one channel; corrmeas.analysis.axles)
+    findings_confirmed: dict[str, int] = field(default_factory=dict)
     # per rail: the union of its channels' grinding rows (both axles of a rail measure
     # the same rail: a stretch both flag is one stretch, not two)
     grinding_rails: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -99,6 +103,7 @@ class Summary:
             "distance_m": self.distance_m,
             "damage": self.damage,
             "findings": self.findings,
+            "findings_confirmed": self.findings_confirmed,
             "grinding": {"stretches": self.grinding_stretches, "length_m": self.grinding_m,
                          "rails": self.grinding_rails},
         }
@@ -114,7 +119,9 @@ class Summary:
                 f"{self.frames_in} frames in, {self.frames_decoded} decoded, "
                 f"{self.frames_not_analysed} not analysed; irregularities: {irr_text}.")
         found = ", ".join(f"{k} {v}" for k, v in sorted(self.findings.items())) or "none"
-        text += f" Findings: {found}."
+        conf = ", ".join(f"{k} {v}" for k, v in sorted(self.findings_confirmed.items()) if v)
+        text += f" Findings: {found}" + (
+            f" (also found by another axle of their rail: {conf})." if conf else ".")
         if self.grinding_stretches:
             per_rail = "; ".join(
                 f"{rail} rail {r['stretches']} stretch(es), {r['length_m']:.1f} m"
@@ -155,6 +162,7 @@ class Session:
         self.last_chainage_m = math.nan
         self.last_speed_ms = math.nan
         self.findings: list[tuple[int, Finding]] = []
+        self.seen_by: list[tuple[int, ...]] = []  # per finding, at close
         self.sleeper_passing: list[tuple[int, Finding]] = []
         first_axle = min(c.axle for c in cfg.channels)
         self._spectrum_channels = {c.index for c in cfg.channels if c.axle == first_axle}
@@ -300,9 +308,18 @@ class Session:
                 self._grinding_rows += rows_from_acceptance(result)
         self.grinding = merge_rows(self._grinding_rows, self.outputs.grinding_gap_m)
         kinds: dict[str, int] = {}
-        for _, f in self.findings:
+        confirmed: dict[str, int] = {}
+        rails: dict[str, list[int]] = {}
+        for c in self.cfg.channels:
+            rails.setdefault(c.rail, []).append(c.index)
+        self.findings.sort(key=lambda cf: (cf[1].start_m, cf[1].end_m, cf[0]))
+        self.seen_by = seen_by(self.findings, rails)
+        for (_, f), seen in zip(self.findings, self.seen_by, strict=True):
             kinds[f.kind] = kinds.get(f.kind, 0) + 1
+            if len(rails.get(f.rail, ())) > 1 and f.kind != "wheel":
+                confirmed[f.kind] = confirmed.get(f.kind, 0) + (len(seen) > 1)
         self.summary.findings = kinds
+        self.summary.findings_confirmed = confirmed
         self.summary.grinding_rails = grinding_per_rail(self.grinding)
         p = self.pipeline
         s = self.summary
@@ -345,9 +362,10 @@ class Session:
         self.rerun.text("irregularities", [c for c, _ in placed],
                         [f"{e.kind} ch{e.channel}: {e.count} {e.detail}".strip()
                          for _, e in placed], ["WARN"] * len(placed))
+        seen = {id(f): s for (_, f), s in zip(self.findings, self.seen_by, strict=True)}
         fnd = sorted(self.findings, key=lambda cf: cf[1].chainage_m)
         self.rerun.text("findings", [f.chainage_m for _, f in fnd],
-                        [finding_text(ch, f) for ch, f in fnd],
+                        [finding_text(ch, f, seen.get(id(f))) for ch, f in fnd],
                         ["ERROR" if f.severity == "high" else "WARN" if f.severity == "medium"
                          else "INFO" for _, f in fnd])
         self.rerun.grinding([
@@ -379,8 +397,8 @@ class Session:
         report = {
             "corrmeas_version": __version__,
             "units": {"length": "m", "speed": "m/s", "amplitude": "µm (fields *_um)"},
-            "findings": [finding_dict(ch, f) for ch, f in
-                         sorted(self.findings, key=lambda cf: cf[1].start_m)],
+            "findings": [finding_dict(ch, f, seen) for (ch, f), seen in
+                         zip(self.findings, self.seen_by, strict=True)],
             "summary": self.summary.as_dict(),
             "sleeper_passing": [finding_dict(ch, f) for ch, f in self.sleeper_passing],
             "grinding": [grinding_dict(r) for r in self.grinding],
@@ -418,10 +436,13 @@ def grinding_per_rail(rows: list[GrindingRow]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def finding_dict(channel: int, f: Finding) -> dict[str, Any]:
-    """A finding as a report entry (SI lengths, µm amplitudes in ``*_um`` fields)."""
+def finding_dict(channel: int, f: Finding,
+                 seen_by_channels: tuple[int, ...] | None = None) -> dict[str, Any]:
+    """A finding as a report entry (SI lengths, µm amplitudes in ``*_um`` fields);
+    ``seen_by_channels``: the channels of its rail that found it too (itself included)."""
     d = dataclasses.asdict(f)
     d["channel"] = channel
+    d["seen_by_channels"] = [channel] if seen_by_channels is None else list(seen_by_channels)
     d["harmonics"] = list(f.harmonics)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in d.items()}
@@ -438,8 +459,10 @@ def grinding_dict(r: GrindingRow) -> dict[str, Any]:
             "criterion": "; ".join(r.criteria)}
 
 
-def finding_text(channel: int, f: Finding) -> str:
-    """One line describing a finding, for the timeline."""
+def finding_text(channel: int, f: Finding, seen_by_channels: tuple[int, ...] | None = None
+                 ) -> str:
+    """One line describing a finding, for the timeline (with the other channels of its
+    rail that found it too)."""
     if f.kind == "corrugation" and f.dominant_wavelength_m is not None:
         what = (f"corrugation λ = {f.dominant_wavelength_m * 1e3:.0f} mm ({f.band}), "
                 f"{f.peak_to_peak_um or 0:.0f} µm p-p")
@@ -447,7 +470,9 @@ def finding_text(channel: int, f: Finding) -> str:
         what = f"wheel defect (orders {list(f.harmonics)})"
     else:
         what = f"{f.kind}, depth {f.depth_um or 0:.0f} µm over {f.length_m * 1e3:.0f} mm"
-    return (f"{f.rail} rail (ch{channel}): {what}, {f.start_m:.1f}–{f.end_m:.1f} m, "
+    others = [c for c in (seen_by_channels or ()) if c != channel]
+    also = f"; also ch{', ch'.join(map(str, others))}" if others else ""
+    return (f"{f.rail} rail (ch{channel}{also}): {what}, {f.start_m:.1f}–{f.end_m:.1f} m, "
             f"{f.severity}")
 
 

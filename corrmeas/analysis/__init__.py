@@ -2,8 +2,8 @@
 
 Layers: :mod:`profile` (input), :mod:`bands` (band filters, moving p-p/RMS),
 :mod:`spectrum` (PSD, 1/3-octave levels, sections), :mod:`wheel` (wheel lines),
-:mod:`findings` (classification), :mod:`analyzer` (streaming driver). See
-docs/analysis.md.
+:mod:`findings` (classification), :mod:`analyzer` (streaming driver), :mod:`axles`
+(which axles of a rail found a finding). See docs/analysis.md.
 """
 
 from corrmeas.analysis.analyzer import AnalysisResult, Analyzer, PushResult, analyse
