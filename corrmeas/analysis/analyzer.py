@@ -306,8 +306,8 @@ class Analyzer:
         self._borrowed = 0  # pending entries from this push whose heights are the caller's
         self._next_block = 0
         self._candidates: list[CorrugationCandidate] = []
-        # candidates whose neighbours (two sections either side) are not all known yet:
-        # (section, start, peak, speed, wheel row); and the peak wavelengths per section
+        # candidates whose neighbours (two sections either side) are not all known yet
+        # (_Waiting); and the peak wavelengths per section
         self._waiting: list[_Waiting] = []
         self._wavelengths: dict[int, list[float]] = {}
         self._envelopes_computed = 0

@@ -798,7 +798,7 @@ class NarrowKernel:
         return got
 
 
-@lru_cache(maxsize=128)
+@lru_cache(maxsize=64)  # each holds its spectra (~0.1 MB per FFT length): ≤ ~8 MB
 def narrow_kernel(
     wavelength_m: float,
     dx_m: float,
