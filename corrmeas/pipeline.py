@@ -248,40 +248,46 @@ class _ChannelChain:
 
     def _run(self, first: int, x: NDArray[np.float64], tracker: OdometerTracker,
              reg: _Register, cfg: RunConfig, settings: PipelineSettings) -> list[DistanceGrid]:
-        idx = first + np.arange(x.size, dtype=np.int64)
-        d, v = tracker.positions_range(first, x.size)
-        d = d - self.offset_m  # where this wheel is: its own path distance
-        unplaced = np.isnan(d)
-        self.samples_unplaced += int(unplaced.sum())
-        chainage = cfg.run.start_chainage_m + cfg.run.sign * d
+        n = x.size
+        k0 = 0 if self.carry is None else 1  # the previous piece's last sample leads
+        d_at, v_at = tracker.positions_range(first, n)
+        d, v, g = np.empty(n + k0), np.empty(n + k0), np.empty(n + k0)
+        if self.carry is not None:
+            d[0], v[0], g[0] = self.carry
+        np.subtract(d_at, self.offset_m, out=d[k0:])  # where this wheel is: its own path
+        v[k0:] = v_at
+        unplaced = np.isnan(d[k0:])
+        n_unplaced = int(np.count_nonzero(unplaced))
+        self.samples_unplaced += n_unplaced
         lost = np.isnan(x)
-        x0 = np.where(lost, 0.0, x)
+        any_lost = bool(lost.any())
+        x0 = np.where(lost, 0.0, x) if any_lost else x
         if len(self.firs) == 1:
             y = self.firs[0].push(x0)
         else:  # each model's filter where it is in force; the others only keep their history
+            chainage = cfg.run.start_chainage_m + cfg.run.sign * d[k0:]
             codes = reg.codes(np.where(np.isnan(chainage), np.inf, chainage))
-            y = np.empty(x.size)
+            y = np.empty(n)
             for k, fir in enumerate(self.firs):
                 sel = codes == k
                 if sel.any():
                     y[sel] = fir.push(x0)[sel]
                 else:
                     fir.advance(x0)
+        g[k0:] = y
+        gy = g[k0:]
         # invalid: lost samples and the filter's settling time after them
-        if lost.any():
+        if any_lost:
+            idx = first + np.arange(n, dtype=np.int64)
             last_bad = np.maximum.accumulate(np.where(lost, idx, -(10**18)))
             last_bad = np.maximum(last_bad, self.bad_until - self.settle)
             invalid = idx - last_bad < self.settle
             self.bad_until = max(self.bad_until, int(idx[lost][-1]) + self.settle)
+            gy[invalid | unplaced] = np.nan
         else:  # only the settling after an earlier loss or a restart
-            invalid = np.zeros(x.size, dtype=bool)
-            invalid[: max(0, min(x.size, self.bad_until - first))] = True
-        g = y
-        g[invalid | unplaced] = np.nan
-        if self.carry is not None:
-            d = np.concatenate([[self.carry[0]], d])
-            v = np.concatenate([[self.carry[1]], v])
-            g = np.concatenate([[self.carry[2]], g])
+            gy[: max(0, min(n, self.bad_until - first))] = np.nan
+            if n_unplaced:
+                gy[unplaced] = np.nan
         self.carry = (float(d[-1]), float(v[-1]), float(g[-1]))
         grids = resample_to_distance(
             d, v, g, dx_m=settings.dx_m,
