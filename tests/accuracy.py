@@ -59,12 +59,13 @@ noise_rms_ms2 = 0.05
 class Case:
     """One accuracy case: a feature at a speed."""
 
-    kind: str  # "corrugation" | "weld" | "squat" | "smooth"
+    kind: str  # "corrugation" | "weld" | "joint" | "squat" | "smooth"
     speed_kmh: float
     wavelength_m: float = 0.0
     ptp_um: float = 0.0
     depth_um: float = 0.0
     length_m: float = 0.0
+    step_um: float = 0.0  # joint: the rail end after it stands this much higher
     track: str = "seed-ballasted"
     seed: int = 1
 
@@ -94,9 +95,11 @@ def scenario_text(c: Case) -> str:
                 f"wavelength_m = {c.wavelength_m}\nptp_m = {c.ptp_um * 1e-6}\n"
                 f"taper_m = {min(1.0, 5 * c.wavelength_m)}\n")
         length = 70.0
-    elif c.kind in ("weld", "squat"):
+    elif c.kind in ("weld", "joint", "squat"):
         feat = (f"[[rail.left.{c.kind}]]\nchainage_m = {DIP_AT}\nlength_m = {c.length_m}\n"
                 f"depth_m = {c.depth_um * 1e-6}\n")
+        if c.kind == "joint":
+            feat += f"step_m = {c.step_um * 1e-6}\n"
         length = 50.0
     else:
         feat, length = "", 120.0
@@ -150,6 +153,12 @@ CORRUGATION_MATRIX = [
 DIP_CASES = [
     Case("weld", 40, depth_um=200, length_m=0.4, seed=21),
     Case("weld", 100, depth_um=300, length_m=0.6, seed=22),
+    # long welds at tram speed: the geometry filter's high-pass tail behind them once
+    # made them "joints"; joints at speed were once "welds"
+    Case("weld", 30, depth_um=300, length_m=0.6, seed=25),
+    Case("weld", 30, depth_um=150, length_m=1.0, seed=26),
+    Case("joint", 30, depth_um=500, length_m=0.8, step_um=100, seed=27),
+    Case("joint", 100, depth_um=300, length_m=0.5, step_um=200, seed=28),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]

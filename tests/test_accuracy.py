@@ -1,7 +1,7 @@
 """Measurement accuracy against the simulator's independent physics tier (issue 4).
 
-Cases: corrugation 30–300 mm at 30–120 km/h, 10–150 µm p-p; welds and squats; smooth
-track. The simulation shares nothing with the measurement's continuous-beam inverse
+Cases: corrugation 30–300 mm at 30–120 km/h, 10–150 µm p-p; welds, joints and squats;
+smooth track. The simulation shares nothing with the measurement's continuous-beam inverse
 (discrete supports, non-linear Hertz contact, modal rail). ``benchmarks/accuracy.py``
 prints the whole table.
 """
@@ -36,9 +36,9 @@ def test_corrugation_wavelength_amplitude_extent(corrugation_outcomes, i):
 
 
 @pytest.mark.parametrize("case", DIP_CASES, ids=lambda c: f"{c.kind}-{c.speed_kmh:g}kmh")
-def test_welds_and_squats(case):
+def test_welds_joints_and_squats(case):
     o = run_case(case)
-    assert o.found
+    assert o.found  # and of the right kind
     assert abs(o.chainage_err_m) <= 0.3
     assert abs(o.depth_err) <= 0.25
 

@@ -19,7 +19,7 @@ Isolated dips (weld, joint, squat)
     (the bitangent, found by alternating tangent searches) touches the shoulders;
     the depth is the greatest deviation below it, the length the distance between
     the shoulders. Shorter than ``squat_max_length_m`` → squat; else weld, or joint
-    if the rail levels on either side differ (a step).
+    if the rail ends meeting at its bottom differ in height (a sharp step there).
 
 Wheel
     Wheel-related spectral lines (out-of-roundness, the comb of a flat) and dips
@@ -798,10 +798,18 @@ class DipCandidate:
         Run samples where the straight edge rests, a < b.
     step_m : float
         Difference of the rail levels either side extrapolated to the deepest
-        point (right − left), m; NaN if not measurable.
+        point (right − left), m; NaN if not measurable. Not used for the kind: the
+        geometry filter's causal high-pass leaves a recovery tail behind every dip
+        that looks like such a step (speed dependent), and takes a real step's level
+        difference away within a few metres.
     reference_rms_m : float
         Local RMS the depth was compared with, m.
     speed_ms : float or None
+    rise_m : float
+        Sharpest rise or fall over 20 mm within 0.1 × the length (at least 40 mm) of
+        the deepest point, less the mean change of the 20 mm either side (so the smooth
+        slope of the dip cancels), m: the step between the rail ends of a joint; NaN if
+        not measurable.
     """
 
     index: int
@@ -811,6 +819,7 @@ class DipCandidate:
     step_m: float
     reference_rms_m: float
     speed_ms: float | None = None
+    rise_m: float = math.nan
 
     def length_m(self, dx_m: float) -> float:
         """Distance between the shoulders, m."""
@@ -1055,7 +1064,8 @@ def detect_dips(
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
-        out.append(DipCandidate(q + offset, depth, a + offset, b + offset, step, r, spd))
+        out.append(DipCandidate(q + offset, depth, a + offset, b + offset, step, r, spd,
+                                _rail_end_rise(height_m, valid, a, b, q, dx_m)))
     return out
 
 
@@ -1108,11 +1118,32 @@ def _straight_edge(
     return a, b, q, depth, step
 
 
+def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float) -> float:
+    """:attr:`DipCandidate.rise_m`: the sharpest change over 20 mm near the deepest point.
+
+    The rail ends of a joint meet at the bottom of its dip, rarely at one height; a
+    weld's dip is smooth there (its slope is zero at the bottom). Measured on the
+    profile as it is: a 20 mm change lies far above the geometry filter's high-pass.
+    """
+    s = max(round(0.02 / dx_m), 1)
+    w = max(2 * s, round(0.1 * (b - a)))
+    lo, hi = max(q - w - s, a), min(q + w + s, b) + 1
+    if hi - lo <= 3 * s or not v[lo:hi].all():
+        return math.nan
+    seg = h[lo:hi]
+    r = seg[s:] - seg[:-s]  # the change over 20 mm from each sample
+    # against the mean change of the 20 mm before and after: a smooth dip's slope
+    # varies linearly at its bottom and cancels; a step between rail ends does not
+    jump = r[s:-s] - 0.5 * (r[: -2 * s] + r[2 * s :])
+    return float(np.max(np.abs(jump)))
+
+
 def dip_kind(d: DipCandidate, dx_m: float, settings: AnalysisSettings) -> Kind:
-    """Squat if short, joint if weld-length with a step, else weld."""
+    """Squat if short, joint if weld-length with a step between the rail ends at its
+    bottom (:attr:`DipCandidate.rise_m`), else weld."""
     if d.length_m(dx_m) < settings.squat_max_length_m:
         return "squat"
-    if math.isfinite(d.step_m) and abs(d.step_m) >= max(
+    if math.isfinite(d.rise_m) and d.rise_m >= max(
         settings.joint_min_step_m, settings.joint_step_rel * d.depth_m
     ):
         return "joint"

@@ -119,8 +119,10 @@ class AnalysisSettings:
     dip_max_length_m : float
         Longer "dips" are not isolated defects (2 m).
     joint_min_step_m, joint_step_rel : float
-        A weld-length dip is a "joint" if the rail levels either side, extrapolated
-        to the deepest point, differ by at least both 0.1 mm and 0.3 × depth.
+        A weld-length dip is a "joint" if near its deepest point (within 0.1 × its
+        length, at least 40 mm) the rail rises or falls within 20 mm by at least both
+        0.05 mm and 0.15 × depth: the step between the rail ends. The smooth bottom of
+        a weld dip changes by a few µm there.
     dip_severity_m : (float, float)
         Depths at which a dip becomes "medium" and "high" (0.1, 0.3 mm; operator
         settings — no standard value was available to us).
@@ -185,8 +187,8 @@ class AnalysisSettings:
     dip_reference_span_m: float = 10.0
     squat_max_length_m: float = 0.15
     dip_max_length_m: float = 2.0
-    joint_min_step_m: float = 0.1e-3
-    joint_step_rel: float = 0.3
+    joint_min_step_m: float = 0.05e-3
+    joint_step_rel: float = 0.15
     dip_severity_m: tuple[float, float] = (0.1e-3, 0.3e-3)
     wheel_shortest_m: float = 0.05
     wheel_snr_min: float = 10.0
