@@ -796,12 +796,6 @@ class DipCandidate:
         Greatest deviation below the straight edge, m.
     shoulder_a, shoulder_b : int
         Run samples where the straight edge rests, a < b.
-    step_m : float
-        Difference of the rail levels either side extrapolated to the deepest
-        point (right − left), m; NaN if not measurable. Not used for the kind: the
-        geometry filter's causal high-pass leaves a recovery tail behind every dip
-        that looks like such a step (speed dependent), and takes a real step's level
-        difference away within a few metres.
     reference_rms_m : float
         Local RMS the depth was compared with, m.
     speed_ms : float or None
@@ -816,7 +810,6 @@ class DipCandidate:
     depth_m: float
     shoulder_a: int
     shoulder_b: int
-    step_m: float
     reference_rms_m: float
     speed_ms: float | None = None
     rise_m: float = math.nan
@@ -1058,13 +1051,13 @@ def detect_dips(
         cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
         if cand is None:
             continue
-        a, b, q, depth, step = cand
+        a, b, q, depth = cand
         if depth < t or (b - a) * dx_m > settings.dip_max_length_m:
             continue
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
-        out.append(DipCandidate(q + offset, depth, a + offset, b + offset, step, r, spd,
+        out.append(DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
                                 _rail_end_rise(height_m, valid, a, b, q, dx_m)))
     return out
 
@@ -1078,7 +1071,7 @@ def _straight_edge(
     max_half: int,
     reach: int,
     dx_m: float,
-) -> tuple[int, int, int, float, float] | None:
+) -> tuple[int, int, int, float] | None:
     n = h.size
     half = 0.5 * dmax
     lo = max(p - max_half, 0)
@@ -1106,16 +1099,8 @@ def _straight_edge(
     j = int(np.argmax(dev))
     q = a + j
     depth = float(dev[j])
-    # step: lines fitted to the rail either side, extrapolated to the deepest point
-    P = int(min(max(0.5 * (b - a), round(0.05 / dx_m)), round(0.3 / dx_m)))
-    la = np.arange(a - P, a + 1)
-    rb = np.arange(b, b + P + 1)
-    step = math.nan
-    if la[0] >= 0 and rb[-1] < n and v[la].all() and v[rb].all() and P >= 2:
-        cl = np.polyfit(la - q, h[la], 1)
-        cr = np.polyfit(rb - q, h[rb], 1)
-        step = float(cr[1] - cl[1])
-    return a, b, q, depth, step
+    # (no step from the levels beyond the shoulders: see _rail_end_rise)
+    return a, b, q, depth
 
 
 def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float) -> float:
