@@ -8,7 +8,8 @@ Prints:
   whole-record ``numpy.fft.rfft`` of the same data (target <= 3x);
 - with ``--stages``, where the time goes: the replay once more in this process with the
   stages timed (reading + decoding, geometry filter, odometry, resampling, analysis,
-  Rerun sink);
+  Rerun sink), and what the chain takes without the analysis (the speed a faster
+  analysis alone could reach);
 - with ``--memory``, the peak resident memory of replaying a 10- and a 60-minute run
   (target: within 10 %, and under 1 GB).
 
@@ -206,6 +207,9 @@ def stages(path: Path, folder: Path) -> None:
     print(f"  {'reading, chain glue, rest':28s} {rest:6.1f} s  {rest / total:6.1%}")
     print(f"  {'total (in-process)':28s} {total:6.1f} s  -> {path_minutes(path) * 60 / total:.1f}x "
           "real time")
+    others = total - spent["analysis"]
+    print(f"  {'all but the analysis':28s} {others:6.1f} s  -> "
+          f"{path_minutes(path) * 60 / others:.1f}x real time (the ceiling of a faster analysis)")
 
 
 def path_minutes(path: Path) -> float:
