@@ -1104,11 +1104,13 @@ def _straight_edge(
 
 
 def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float) -> float:
-    """:attr:`DipCandidate.rise_m`: the sharpest change over 20 mm near the deepest point.
+    """:attr:`DipCandidate.rise_m`: near the deepest point, the largest change over
+    20 mm beyond the mean change of the 20 mm either side.
 
     The rail ends of a joint meet at the bottom of its dip, rarely at one height; a
-    weld's dip is smooth there (its slope is zero at the bottom). Measured on the
-    profile as it is: a 20 mm change lies far above the geometry filter's high-pass.
+    weld's dip is smooth there (its slope is zero at the bottom and varies linearly,
+    so the comparison cancels it). Measured on the profile as it is: a 20 mm change
+    lies far above the geometry filter's high-pass.
     """
     s = max(round(0.02 / dx_m), 1)
     w = max(2 * s, round(0.1 * (b - a)))
