@@ -25,7 +25,12 @@ from corrmeas.analysis.axles import seen_by
 from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
-from corrmeas.reporting.grinding import GrindingRow, merge_rows, rows_from_acceptance
+from corrmeas.reporting.grinding import (
+    GrindingRow,
+    merge_rows,
+    rail_stretches,
+    rows_from_acceptance,
+)
 from corrmeas.sinks.profile import ProfileWriter
 from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
 from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, StreamingAcceptance
@@ -320,7 +325,8 @@ class Session:
                 confirmed[f.kind] = confirmed.get(f.kind, 0) + (len(seen) > 1)
         self.summary.findings = kinds
         self.summary.findings_confirmed = confirmed
-        self.summary.grinding_rails = grinding_per_rail(self.grinding)
+        self.summary.grinding_rails = rail_stretches(self._grinding_rows,
+                                                     self.outputs.grinding_gap_m)
         p = self.pipeline
         s = self.summary
         s.frames_in = p.decoder.frames_in
@@ -362,12 +368,13 @@ class Session:
         self.rerun.text("irregularities", [c for c, _ in placed],
                         [f"{e.kind} ch{e.channel}: {e.count} {e.detail}".strip()
                          for _, e in placed], ["WARN"] * len(placed))
-        seen = {id(f): s for (_, f), s in zip(self.findings, self.seen_by, strict=True)}
-        fnd = sorted(self.findings, key=lambda cf: cf[1].chainage_m)
-        self.rerun.text("findings", [f.chainage_m for _, f in fnd],
-                        [finding_text(ch, f, seen.get(id(f))) for ch, f in fnd],
+        fnd = sorted(((ch, f, seen) for (ch, f), seen in
+                      zip(self.findings, self.seen_by, strict=True)),
+                     key=lambda c: c[1].chainage_m)
+        texts = [finding_text(ch, f, seen) for ch, f, seen in fnd]
+        self.rerun.text("findings", [f.chainage_m for _, f, _ in fnd], texts,
                         ["ERROR" if f.severity == "high" else "WARN" if f.severity == "medium"
-                         else "INFO" for _, f in fnd])
+                         else "INFO" for _, f, _ in fnd])
         self.rerun.grinding([
             (r.channel if r.channel is not None else -1, r.rail, r.start_m, r.end_m,
              r.worst_value_m / r.limit_m,
@@ -385,12 +392,10 @@ class Session:
         if track and fnd:
             gc = np.array([t[0] for t in track])
             order = np.argsort(gc)
-            lat = np.interp([f.chainage_m for _, f in fnd], gc[order],
-                            np.array([t[1] for t in track])[order])
-            lon = np.interp([f.chainage_m for _, f in fnd], gc[order],
-                            np.array([t[2] for t in track])[order])
-            self.rerun.geo_points(np.column_stack([lat, lon]),
-                                  [finding_text(ch, f) for ch, f in fnd])
+            at = [f.chainage_m for _, f, _ in fnd]
+            lat = np.interp(at, gc[order], np.array([t[1] for t in track])[order])
+            lon = np.interp(at, gc[order], np.array([t[2] for t in track])[order])
+            self.rerun.geo_points(np.column_stack([lat, lon]), texts)
 
     def write_report(self, path: Path, fs: float) -> None:
         """The JSON report: findings and the run summary."""
@@ -406,34 +411,6 @@ class Session:
         }
         path.write_text(json.dumps(report, indent=2, allow_nan=False, default=_jsonable) + "\n",
                         encoding="utf-8")
-
-
-def grinding_per_rail(rows: list[GrindingRow]) -> dict[str, dict[str, Any]]:
-    """Per rail, the union of its rows' chainage intervals: ``stretches`` (disjoint
-    pieces), ``length_m`` and the ``channels`` that flagged any of it.
-
-    >>> r = lambda ch, a, b: GrindingRow("left", ch, a, b, "30-100mm", "rms", 9e-6, 7e-6,
-    ...                                  1.0, ("c",), ("profile",))
-    >>> grinding_per_rail([r(0, 2000.0, 2400.0), r(2, 2000.2, 2400.1), r(0, 3000.0, 3010.0)])
-    {'left': {'stretches': 2, 'length_m': 410.1, 'channels': [0, 2]}}
-    """
-    out: dict[str, dict[str, Any]] = {}
-    for rail in sorted({r.rail for r in rows}):
-        mine = sorted((min(r.start_m, r.end_m), max(r.start_m, r.end_m)) for r in rows
-                      if r.rail == rail)
-        pieces: list[list[float]] = []
-        for a, b in mine:
-            if pieces and a <= pieces[-1][1]:
-                pieces[-1][1] = max(pieces[-1][1], b)
-            else:
-                pieces.append([a, b])
-        out[rail] = {
-            "stretches": len(pieces),
-            "length_m": round(sum(b - a for a, b in pieces), 6),
-            "channels": sorted({r.channel for r in rows if r.rail == rail
-                                and r.channel is not None}),
-        }
-    return out
 
 
 def finding_dict(channel: int, f: Finding,

@@ -147,7 +147,8 @@ def test_summary_counts_a_stretch_both_axles_flag_once():
     """Both axles of a rail run over the same rail: the run summary merges their rows per
     rail (interval union), so one corrugated 400 m stretch seen by channels 0 and 2 is
     one stretch of 400 m to grind on the left rail, not two of 800 m."""
-    from corrmeas.session import Summary, grinding_per_rail
+    from corrmeas.reporting.grinding import rail_stretches
+    from corrmeas.session import Summary
 
     def row(rail, ch, a, b):
         return GrindingRow(rail, ch, a, b, "30-100mm", "rms", 14e-6, 7e-6, 1.0, ("c",),
@@ -156,7 +157,7 @@ def test_summary_counts_a_stretch_both_axles_flag_once():
     rows = [row("left", 0, 2000.0, 2400.0), row("left", 2, 2000.5, 2399.5),
             row("right", 1, 500.0, 510.0), row("right", 3, 505.0, 520.0),
             row("right", 1, 900.0, 905.0)]
-    per_rail = grinding_per_rail(rows)
+    per_rail = rail_stretches(rows)
     assert per_rail == {
         "left": {"stretches": 1, "length_m": 400.0, "channels": [0, 2]},
         "right": {"stretches": 2, "length_m": 25.0, "channels": [1, 3]},

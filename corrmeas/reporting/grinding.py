@@ -25,7 +25,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from corrmeas.errors import ConfigError
 from corrmeas.reporting.inputs import ReportFinding
@@ -164,6 +164,32 @@ def merge_rows(rows: Iterable[GrindingRow], gap_m: float = 10.0) -> list[Grindin
         if cluster:
             out.append(_combine(cluster))
     out.sort(key=lambda r: (r.start_m, r.rail, -1 if r.channel is None else r.channel))
+    return out
+
+
+def rail_stretches(rows: Iterable[GrindingRow], gap_m: float = 10.0
+                   ) -> dict[str, dict[str, Any]]:
+    """Per rail, its stretches to grind whatever channel flagged them: ``stretches`` and
+    ``length_m`` of :func:`merge_rows` with the channels taken as one (both axles of a
+    rail run over the same rail: a stretch both flag is one stretch), and the
+    ``channels`` that flagged any of it.
+
+    >>> r = lambda ch, a, b: GrindingRow("left", ch, a, b, "30-100mm", "rms", 9e-6, 7e-6,
+    ...                                  1.0, ("c",), ("profile",))
+    >>> rail_stretches([r(0, 2000.0, 2400.0), r(2, 2000.2, 2400.1), r(0, 3000.0, 3010.0)])
+    {'left': {'stretches': 2, 'length_m': 410.1, 'channels': [0, 2]}}
+    """
+    rows = list(rows)
+    out: dict[str, dict[str, Any]] = {}
+    merged = merge_rows([replace(r, channel=None) for r in rows], gap_m)
+    for rail in sorted({r.rail for r in rows}):
+        mine = [m for m in merged if m.rail == rail]
+        out[rail] = {
+            "stretches": len(mine),
+            "length_m": round(sum(abs(m.end_m - m.start_m) for m in mine), 6),
+            "channels": sorted({r.channel for r in rows if r.rail == rail
+                                and r.channel is not None}),
+        }
     return out
 
 
