@@ -45,6 +45,7 @@ from corrmeas.analysis.bands import (
     ENVELOPE_DECIMATIONS,
     BandTrace,
     FilterBank,
+    NarrowKernel,
     analytic_kernel,
     band_kernels,
     block_band_stats,
@@ -701,7 +702,7 @@ class Analyzer:
         peaks: list[SpectralPeak],
         speed: float | None,
         wheel_row: int,
-        wheel_k: tuple[float, ...] = (),
+        wheel_k: tuple[float, ...],
     ) -> None:
         for pk in peaks:
             self._waiting.append((index, start, pk, speed, wheel_row, wheel_k))
@@ -759,7 +760,7 @@ class Analyzer:
             del self._wavelengths[j]
 
     def _envelope(self, start: int, wavelength_m: float, band: int,
-                  wheel_k: tuple[float, ...] = ()) -> Envelope:
+                  wheel_k: tuple[float, ...]) -> Envelope:
         """The candidate's narrow-band envelope, from half a section before it to half
         a section after it, at the output step.
 
@@ -769,19 +770,12 @@ class Analyzer:
         far as 40 samples per wavelength allow
         (:func:`~corrmeas.analysis.bands.envelope_decimation`). A wheel line present
         in the section (``wheel_k``) inside the default band is kept out of it by a
-        narrower band (:meth:`_narrow_band`): else the two components beat, and the
+        narrower band (:meth:`_narrow_kernel`): else the two components beat, and the
         patch fails the persistence test.
         """
         plan = self._require_plan()
         s = self.settings
-        hw, tr = self._narrow_band(1.0 / wavelength_m, wheel_k)
-        nk = narrow_kernel(
-            quantise_wavelength(wavelength_m),
-            plan.dx,
-            hw,
-            tr,
-            s.narrow_attenuation_db,
-        )
+        nk = self._narrow_kernel(wavelength_m, wheel_k)
         w = plan.half_windows[band]
         smooth = max(round(wavelength_m / plan.dx), 1)  # amplitude averaged over 2 λ
         d = envelope_decimation(wavelength_m, plan.dx, plan.step, w) if s.envelope_decimate else 1
@@ -798,33 +792,30 @@ class Analyzer:
         )
         return Envelope(first, plan.step, rms, ptp, amp, ok_w, ok_a)
 
-    def _narrow_band(self, k: float, wheel_k: tuple[float, ...]) -> tuple[float, float]:
-        """Half-width and transition (relative to ``k``) of a candidate's narrow band.
+    def _narrow_kernel(self, wavelength_m: float, wheel_k: tuple[float, ...]) -> NarrowKernel:
+        """A candidate's narrow-band kernel, for its wavelength rounded to the 0.5 % grid.
 
-        The defaults (±30 %, transitions 0.2·k: the stop band from ±40 %) unless a wheel
-        line lies between 10 % and 40 % of ``k`` away. Then the transitions halve
+        The default band (±30 %, transitions 0.2·k: the stop band from ±40 %) unless a
+        wheel line lies between 10 % and 40 % of ``k`` away. Then the transitions halve
         (0.1·k) and the half-width shrinks to keep the stop band (30 dB) 2 % short of
         the nearest line: flat to within ``half-width − 5 %`` either side, at least ±5 %
         (the patch tolerance). Not narrower than ±10 %, and only if the longer kernel
-        fits the analysis context; otherwise the defaults.
+        fits the analysis context; otherwise the default.
         """
         s = self.settings
-        hw, tr = s.narrow_halfwidth_rel, s.narrow_transition_rel
-        reach = hw + 0.5 * tr
-        gaps = [abs(kw / k - 1.0) for kw in wheel_k]
-        near = [g for g in gaps if 0.1 < g < reach]
-        if not near:
-            return hw, tr
-        tr2 = 0.5 * tr
-        hw2 = min(near) - 0.5 * tr2 - 0.02
-        if hw2 < 0.1:
-            return hw, tr
         plan = self._require_plan()
-        taps = narrow_kernel(quantise_wavelength(1.0 / k), plan.dx, hw2, tr2,
-                             s.narrow_attenuation_db).size
-        if taps // 2 > plan.env_kernel_half:
-            return hw, tr
-        return hw2, tr2
+        lam = quantise_wavelength(wavelength_m)
+        hw, tr = s.narrow_halfwidth_rel, s.narrow_transition_rel
+        k = 1.0 / wavelength_m
+        near = [g for g in (abs(kw / k - 1.0) for kw in wheel_k) if 0.1 < g < hw + 0.5 * tr]
+        if near:
+            tr2 = 0.5 * tr
+            hw2 = min(near) - 0.5 * tr2 - 0.02
+            if hw2 >= 0.1:
+                nk = narrow_kernel(lam, plan.dx, hw2, tr2, s.narrow_attenuation_db)
+                if nk.size // 2 <= plan.env_kernel_half:
+                    return nk
+        return narrow_kernel(lam, plan.dx, hw, tr, s.narrow_attenuation_db)
 
     def _dip_block(self, blk: _Block, b0: int, b1: int) -> None:
         plan = self._require_plan()
