@@ -87,7 +87,7 @@ class GeometryPiece:
     @property
     def chainage_m(self) -> NDArray[np.float64]:
         """Chainage of every grid point, m."""
-        return self.chainage_start_m + self.chainage_sign * self.grid.x_m
+        return self.chainage_at(slice(None))
 
     def chainage_at(self, index: NDArray[np.integer] | slice) -> NDArray[np.float64]:
         """Chainage of the grid points ``index`` (positions in :attr:`grid`), m; the same

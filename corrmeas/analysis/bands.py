@@ -749,8 +749,9 @@ ENVELOPE_SAMPLES_PER_WAVELENGTH = 40
 
 def envelope_decimation(wavelength_m: float, dx_m: float, step: int, *windows: int) -> int:
     """The largest factor D of :data:`ENVELOPE_DECIMATIONS` that divides ``step`` and every
-    window half-length, with at least 40 samples per wavelength at ``D·dx_m``, and the
-    narrow band (up to 1.5 k) below the decimated Nyquist wavenumber."""
+    window half-length, with at least 40 samples per wavelength at ``D·dx_m`` (which also
+    keeps the narrow band, up to 1.5 k, far below the decimated Nyquist wavenumber,
+    20 k)."""
     best = 1
     for d in ENVELOPE_DECIMATIONS:
         if step % d or any(w % d for w in windows):

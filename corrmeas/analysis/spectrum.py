@@ -137,7 +137,7 @@ def periodogram(
     w = _hann(n) * v
     s2 = float(np.sum(w * w))
     X = scipy.fft.rfft(np.asarray(y * w, dtype=fft_dtype), nfft, workers=1)
-    dens = (np.abs(X).astype(np.float64) ** 2) * (2.0 * dx_m / s2)
+    dens = (np.abs(X).astype(np.float64, copy=False) ** 2) * (2.0 * dx_m / s2)
     dens[0] *= 0.5
     if nfft % 2 == 0:
         dens[-1] *= 0.5
