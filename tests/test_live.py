@@ -32,12 +32,26 @@ def vehicle(tmp_path):
     return p
 
 
+def _wait_for_receiver(channel, thread, timeout_s=60.0):
+    """Until main() has opened its bus on the virtual ``channel`` (a fixed sleep lost the
+    frames on a busy machine: the virtual bus delivers only to buses already open)."""
+    from can.interfaces import virtual
+
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and thread.is_alive():
+        with virtual.channels_lock:
+            if virtual.channels.get(channel):
+                return
+        time.sleep(0.01)
+    raise AssertionError(f"corrmeas live did not open the virtual channel {channel!r}")
+
+
 def _live(args, channel, frames, extra=()):
     rc = {}
     t = threading.Thread(target=lambda: rc.setdefault("rc", main(
         ["live", "--interface", "virtual", "--channel", channel, *map(str, args), *extra])))
     t.start()
-    time.sleep(1.0)  # the bus is open once main() has parsed and started capturing
+    _wait_for_receiver(channel, t)
     _send(channel, frames)
     t.join(60)
     assert not t.is_alive()

@@ -146,12 +146,17 @@ def resample_to_distance(
     """
     if not (dx_m > 0 and math.isfinite(dx_m)):
         raise ConfigError(f"dx_m must be > 0, got {dx_m!r}")
-    ok = (speed_ms >= min_speed_ms) & np.isfinite(values) & np.isfinite(distance_m)
+    ok = speed_ms >= min_speed_ms  # (False where NaN)
+    ok &= np.isfinite(values)
+    ok &= np.isfinite(distance_m)
     out: list[DistanceGrid] = []
-    if not np.any(ok):
+    if ok.all():  # the usual case: one stretch
+        edges = np.array([0, ok.size])
+    elif not ok.any():
         return out
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
+    else:
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.view(np.int8), [0]])))
+    for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
         if b - a < 2:
             continue
         d = distance_m[a:b]

@@ -99,21 +99,34 @@ class StreamingFIR:
 
     def push(self, x: ArrayLike) -> NDArray[np.float64]:
         """Filter the next ``len(x)`` input samples; returns as many output samples."""
-        xa = np.asarray(x, dtype=self.dtype)
+        xa = np.asarray(x)
         n = xa.size
         m1 = self._hist.size
-        buf = np.concatenate([self._hist, xa])
+        buf = np.empty(m1 + n, dtype=self.dtype)  # history and input, converted in one pass
+        buf[:m1] = self._hist
+        buf[m1:] = xa
         out = np.empty(n)
         for start in range(0, n, self.step):
             stop = min(start + self.step, n)
             seg = buf[start : stop + m1]
             if stop - start == self.step:
-                y = scipy.fft.irfft(scipy.fft.rfft(seg, self.nfft) * self._H, self.nfft)
+                y = _convolve(seg, self._H, self.nfft)
             else:  # the last, shorter block: a smaller FFT is cheaper and exact as well
-                nf = scipy.fft.next_fast_len(seg.size + m1, real=True)
-                y = scipy.fft.irfft(scipy.fft.rfft(seg, nf) * self._spectrum(nf), nf)
+                # (overlap-save needs nf >= len(seg): the circular wrap then reaches only
+                # the first m1 outputs, which are dropped)
+                nf = scipy.fft.next_fast_len(seg.size, real=True)
+                y = _convolve(seg, self._spectrum(nf), nf)
             out[start:stop] = y[m1 : m1 + stop - start]
         if m1:
             self._hist = buf[buf.size - m1 :].copy()
         self.samples_in += n
         return out
+
+
+def _convolve(seg: NDArray[np.floating], H: NDArray[np.complexfloating], nf: int
+              ) -> NDArray[np.floating]:
+    """Circular convolution of ``seg`` (zero-padded to ``nf``) with the filter spectrum ``H``,
+    in place on the one spectrum array."""
+    R = scipy.fft.rfft(seg, nf)
+    R *= H
+    return scipy.fft.irfft(R, nf, overwrite_x=True)
