@@ -11,7 +11,8 @@ in ``docs/scenarios.md``.
 
 Every key is checked for presence, type and range, unknown keys are rejected, and
 the cross-checks that make a scenario impossible are done before anything is
-generated: overlapping features on one rail, a negative speed, a sample rate the
+generated: overlapping features on one rail (a weld, joint or squat inside a
+corrugation patch is allowed: the heights add), a negative speed, a sample rate the
 bus cannot carry (:func:`corrmeas.protocol.busload.check_bus_load`), a wavelength
 the sample rate cannot represent at the top speed (v/λ > 0.4·fs). Each failure is
 one :class:`~corrmeas.errors.ConfigError` whose message names the field.
@@ -27,7 +28,6 @@ Examples
 from __future__ import annotations
 
 import datetime as _dt
-import itertools
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -571,6 +571,7 @@ def _rails(t: Any, seed: int) -> dict[str, RailSpec]:
                 "spectrum", "levels_db", "first_band_m", "offset_db", "seed",
             )).integer("seed", lo=0, hi=2**63 - 1)
         feats: list[LabelledFeature] = []
+        kinds: list[str] = []
         for kind in ("corrugation", "weld", "joint", "squat", "resonance"):
             for i, ft in enumerate(r.tables(kind)):
                 label = f"{w}.{kind}[{i}]"
@@ -583,15 +584,26 @@ def _rails(t: Any, seed: int) -> dict[str, RailSpec]:
                 else:
                     f = _dip(label, ft, kind)
                 feats.append(LabelledFeature(rail, label, f))
-        ordered = sorted(feats, key=lambda lf: lf.feature.start_m)
-        for a, b in itertools.pairwise(ordered):
-            if b.feature.start_m < a.feature.end_m:
+                kinds.append(kind)
+        # a weld, joint or squat may lie in a corrugation patch (the heights add: welds
+        # every 15-25 m of a corrugated stretch are the usual case); no other overlap
+        active: list[tuple[str, LabelledFeature]] = []  # those reaching beyond b's start
+        for kb, b in sorted(zip(kinds, feats, strict=True), key=lambda x: x[1].feature.start_m):
+            active = [(ka, a) for ka, a in active if a.feature.end_m > b.feature.start_m]
+            for ka, a in active:
+                if {ka, kb} in _MAY_OVERLAP:
+                    continue
                 raise ConfigError(
-                    f"{w}: {b.label} [{b.feature.start_m:g}, {b.feature.end_m:g}] m overlaps "
-                    f"{a.label} [{a.feature.start_m:g}, {a.feature.end_m:g}] m"
+                    f"{w}: {b.label} [{b.feature.start_m:g}, {b.feature.end_m:g}] m "
+                    f"overlaps {a.label} [{a.feature.start_m:g}, {a.feature.end_m:g}] m"
                 )
+            active.append((kb, b))
         out[rail] = RailSpec(tuple(feats), rough, rough_seed)
     return out
+
+
+_MAY_OVERLAP = ({"corrugation", "weld"}, {"corrugation", "joint"}, {"corrugation", "squat"})
+"""Feature kinds that may overlap on one rail (their heights add)."""
 
 
 def _wheel(t: Any, config: RunConfig) -> WheelSpec:

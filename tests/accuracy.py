@@ -66,6 +66,9 @@ class Case:
     depth_um: float = 0.0
     length_m: float = 0.0
     step_um: float = 0.0  # joint: the rail end after it stands this much higher
+    # a dip inside a corrugation patch (15 m either side of it) of this wavelength and p-p
+    corr_wavelength_m: float = 0.0
+    corr_ptp_um: float = 0.0
     track: str = "seed-ballasted"
     seed: int = 1
 
@@ -100,6 +103,10 @@ def scenario_text(c: Case) -> str:
                 f"depth_m = {c.depth_um * 1e-6}\n")
         if c.kind == "joint":
             feat += f"step_m = {c.step_um * 1e-6}\n"
+        if c.corr_ptp_um:
+            feat += (f"[[rail.left.corrugation]]\nstart_m = {DIP_AT - 15.0}\n"
+                     f"end_m = {DIP_AT + 15.0}\nwavelength_m = {c.corr_wavelength_m}\n"
+                     f"ptp_m = {c.corr_ptp_um * 1e-6}\ntaper_m = 0.5\n")
         length = 50.0
     else:
         feat, length = "", 120.0
@@ -159,6 +166,16 @@ DIP_CASES = [
     Case("weld", 30, depth_um=150, length_m=1.0, seed=26),
     Case("joint", 30, depth_um=500, length_m=0.8, step_um=100, seed=27),
     Case("joint", 100, depth_um=300, length_m=0.5, step_um=200, seed=28),
+    # in corrugation (welds every 15–25 m of a corrugated stretch): the corrugation once
+    # read as a step between rail ends (every weld a "joint") and added its p-p to the depth
+    Case("weld", 40, depth_um=200, length_m=0.4, corr_wavelength_m=0.03, corr_ptp_um=50,
+         seed=31),
+    Case("weld", 80, depth_um=200, length_m=0.4, corr_wavelength_m=0.04, corr_ptp_um=80,
+         seed=32),
+    Case("weld", 60, depth_um=300, length_m=0.6, corr_wavelength_m=0.06, corr_ptp_um=40,
+         seed=33),
+    Case("joint", 60, depth_um=400, length_m=0.6, step_um=100, corr_wavelength_m=0.04,
+         corr_ptp_um=50, seed=34),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]
@@ -173,8 +190,11 @@ def table(outcomes: list[Outcome]) -> str:
         c = o.case
         size = c.ptp_um if c.kind == "corrugation" else c.depth_um
         err = o.ptp_err if c.kind == "corrugation" else o.depth_err
+        kind, lam = c.kind, c.wavelength_m
+        if c.corr_ptp_um:  # a dip in corrugation: its wavelength in the λ column
+            kind, lam = f"{c.kind} in corr", c.corr_wavelength_m
         rows.append(
-            f"{c.kind:<12} {c.speed_kmh:>4.0f}  {c.wavelength_m * 1e3:>5.0f}  {size:>12.0f}  "
+            f"{kind:<12} {c.speed_kmh:>4.0f}  {lam * 1e3:>5.0f}  {size:>12.0f}  "
             f"{'yes' if o.found else 'NO':>5}  {o.wavelength_err * 100:>7.2f}  {err * 100:>15.1f}  "
             f"{o.start_err_m:>7.2f}  {o.end_err_m:>5.2f}  {o.chainage_err_m:>10.3f}  "
             f"{o.corrugation_findings:>14d}"

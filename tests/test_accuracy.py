@@ -35,7 +35,9 @@ def test_corrugation_wavelength_amplitude_extent(corrugation_outcomes, i):
     assert o.corrugation_findings == 1  # nothing else reported as corrugation
 
 
-@pytest.mark.parametrize("case", DIP_CASES, ids=lambda c: f"{c.kind}-{c.speed_kmh:g}kmh")
+@pytest.mark.parametrize("case", DIP_CASES, ids=lambda c: f"{c.kind}-{c.speed_kmh:g}kmh"
+                         + (f"-in-{c.corr_wavelength_m * 1e3:g}mm-corrugation"
+                            if c.corr_ptp_um else ""))
 def test_welds_joints_and_squats(case):
     o = run_case(case)
     assert o.found  # and of the right kind

@@ -98,6 +98,45 @@ def test_squat_inside_corrugation_is_found():
     assert squat.depth_um == pytest.approx(250.0 + 10.0, rel=0.15)
 
 
+@pytest.mark.parametrize(("wavelength_m", "ptp_m"), [(0.03, 50e-6), (0.04, 80e-6), (0.06, 40e-6),
+                                                 (0.1, 80e-6)])
+def test_weld_and_joint_inside_corrugation(wavelength_m, ptp_m):
+    """A weld in corrugation stays a weld, at its own depth; a joint stays a joint.
+
+    At the 20 mm scale a sine reads 4·A·sin³(π·0.02/λ) as a step between rail ends (80 µm
+    for 40 µm p-p at 40 mm: above the 50 µm joint step), and a straight edge on its crests
+    adds its p-p to the depth; both were so before the corrugation was nulled."""
+    n = 120_000
+    h = _background(n, 12) + sy.corrugation_patch(n, DX, 10.0, 110.0, wavelength_m, ptp_m)
+    h += sy.cosine_dip(n, DX, 40.0, 0.8, 0.3e-3)  # weld
+    h += sy.cosine_dip(n, DX, 80.0, 0.8, 0.4e-3) + sy.step(n, DX, 80.0, 0.1e-3)  # joint
+    res = analyse(Profile.from_height(h))
+    dips = [f for f in res.findings if f.kind != "corrugation"]
+    assert [f.kind for f in dips] == ["weld", "joint"]
+    weld, joint = dips
+    assert weld.chainage_m == pytest.approx(40.0, abs=0.1)
+    assert weld.depth_um == pytest.approx(300.0, rel=0.08)
+    assert joint.chainage_m == pytest.approx(80.0, abs=0.1)
+    assert joint.depth_um == pytest.approx(400.0 + 50.0, rel=0.10)  # the step's half
+
+
+def test_corrugation_period_beside_a_dip():
+    from corrmeas.analysis.findings import _corrugation_period
+
+    n, a, b = 4000, 1500, 2500
+    v = np.ones(n, dtype=bool)
+    x = np.arange(n) * DX
+    for lam in (0.025, 0.047, 0.08, 0.11):
+        p = _corrugation_period(30e-6 * np.sin(2 * np.pi * x / lam), v, a, b, DX)
+        assert p * DX == pytest.approx(lam, rel=0.03) or p * DX == pytest.approx(2 * lam, rel=0.03)
+    # broadband roughness (even rough: 20 µm RMS) has no period; nor a faint sine
+    rough = sy.roughness(n, DX, 20e-6, np.random.default_rng(3), exponent=-2.0, longest_m=3.0)
+    assert _corrugation_period(rough, v, a, b, DX) == 0
+    assert _corrugation_period(3e-6 * np.sin(2 * np.pi * x / 0.04), v, a, b, DX) == 0
+    v[a - 100] = False  # no usable rail beside the dip: nothing nulled
+    assert _corrugation_period(30e-6 * np.sin(2 * np.pi * x / 0.04), v, a, b, DX) == 0
+
+
 def test_severity_follows_thresholds():
     n = 100_000
     s = AnalysisSettings()

@@ -213,3 +213,20 @@ def test_speed_profile_segments():
 def test_scenario_text_roundtrip_helper():
     # the helper that the other sim tests use produces a valid scenario
     assert "[sim]" in scenario_text()
+
+
+def test_a_dip_may_lie_in_a_corrugation_patch_and_the_heights_add():
+    from firmware_sim.geometry import RailGeometry
+
+    patch = {"start_m": 110.0, "end_m": 130.0, "wavelength_m": 0.05, "ptp_m": 4e-5}
+    sc = make({"rail": {"left": {"corrugation": [patch], "weld": [WELD], "squat": [
+        {"chainage_m": 125.0, "length_m": 0.04, "depth_m": 1e-4}]}}})
+    feats = {lf.label: lf.feature for lf in sc.rails["left"].features}
+    assert set(feats) == {"rail.left.corrugation[0]", "rail.left.weld[0]",
+                          "rail.left.squat[0]"}
+    c = np.linspace(119.0, 126.0, 7001)
+    both = RailGeometry(list(feats.values())).evaluate(c, roughness=False)
+    alone = sum(RailGeometry([f]).evaluate(c, roughness=False) for f in feats.values())
+    np.testing.assert_allclose(both, alone, rtol=0, atol=1e-15)
+    assert both.min() < -WELD["depth_m"]  # the weld's bottom lies in a trough
+    # dips still may not overlap one another, nor patches one another (the table above)

@@ -803,7 +803,9 @@ class DipCandidate:
         Sharpest rise or fall over 20 mm within 0.1 × the length (at least 40 mm) of
         the deepest point, less the mean change of the 20 mm either side (so the smooth
         slope of the dip cancels), m: the step between the rail ends of a joint; NaN if
-        not measurable.
+        not measurable. In corrugation over the corrugation's period instead of 20 mm
+        (:func:`_corrugation_period`), and then the depth of a dip ≥ 6 periods long is
+        measured with the corrugation nulled.
     """
 
     index: int
@@ -1054,11 +1056,94 @@ def detect_dips(
         a, b, q, depth = cand
         if depth < t or (b - a) * dx_m > settings.dip_max_length_m:
             continue
+        s = max(round(0.02 / dx_m), 1)  # the rail-end step's scale: 20 mm
+        period = _corrugation_period(height_m, valid, a, b, dx_m)
+        if period:
+            s = period  # the rise at the corrugation's period: there it reads zero
+            lo = max(p - max_half - period, 0)
+            hi = min(p + max_half + period + 1, n)
+            # a weld-length dip many periods long: its depth with the corrugation nulled
+            # (its period's moving mean, which takes < 5 % of the dip; on a shorter one it
+            # would take the dip too, and the straight edge's reading is kept)
+            if (b - a) * dx_m >= settings.squat_max_length_m and b - a >= _NULL_PERIODS * period \
+                    and valid[lo:hi].all():
+                hs = height_m.copy()
+                hs[lo:hi] = _moving_mean(height_m[lo:hi], period)
+                nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                if nulled is not None:
+                    a, b, q, depth = nulled
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
         out.append(DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
-                                _rail_end_rise(height_m, valid, a, b, q, dx_m)))
+                                _rail_end_rise(height_m, valid, a, b, q, dx_m, s)))
+    return out
+
+
+#: Scales (m) at which :func:`_corrugation_period` looks for a periodic component beside a
+#: dip: 20–120 mm in 4 % steps (a null within 2 % of the period leaves < 1 % of it).
+_NULL_SCALES_M = tuple(0.02 * 1.04**i for i in range(46))
+_NULL_BESIDE_M = 0.5  # rail either side of the dip's shoulders that is examined
+_NULL_LEVEL_M = 25e-6  # least rise there (at the worst scale) worth nulling
+_NULL_DEPTH = 0.3  # the null must take the rise below this share of the largest
+_NULL_PERIODS = 6  # least dip length, in periods, whose depth is measured nulled
+
+
+def _rise_profile(h: FloatArray, s: int) -> FloatArray:
+    """The change over ``s`` samples from each sample, less the mean change of the ``s``
+    samples before and after (zero for a line and a parabola; a step of height H reads H;
+    a sine of period P reads 4·A·sin³(π·s/P): zero at s = P)."""
+    r = h[s:] - h[:-s]
+    return np.asarray(r[s:-s] - 0.5 * (r[: -2 * s] + r[2 * s :]))
+
+
+def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float) -> int:
+    """The period (samples) of a corrugation on the rail beside the dip ``[a, b]``, 0 if
+    there is none to null.
+
+    On ``_NULL_BESIDE_M`` either side of the shoulders, the rise (as
+    :func:`_rail_end_rise` measures it) is taken at each scale s of ``_NULL_SCALES_M``.
+    A periodic component of period P reads 4·A·sin³(π·s/P): up to its p-p × 2 between
+    the multiples of P, zero at them. So there is one to null if the rise reaches
+    ``_NULL_LEVEL_M`` at some scale and falls below ``_NULL_DEPTH`` of that at an inner
+    local minimum; then the shortest scale within 1.5× of the deepest null is P (or a
+    multiple of it, which nulls it as well). Broadband roughness rises steadily with s
+    and has no such null.
+    """
+    m = round(_NULL_BESIDE_M / dx_m)
+    if a - m < 0 or b + m + 1 > h.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+        return 0
+    beside = (h[a - m : a], h[b + 1 : b + m + 1])
+    scales = [s for s in sorted({max(round(x / dx_m), 1) for x in _NULL_SCALES_M})
+              if 3 * s + 1 < m]
+    if len(scales) < 3:
+        return 0
+    lv = np.array([max(float(np.max(np.abs(_rise_profile(x, s)))) for x in beside)
+                   for s in scales])
+    top = float(lv.max())
+    if top < _NULL_LEVEL_M:
+        return 0
+    inner = [i for i in range(1, lv.size - 1) if lv[i] <= lv[i - 1] and lv[i] <= lv[i + 1]]
+    if not inner:
+        return 0
+    best = float(min(lv[i] for i in inner))
+    if best > _NULL_DEPTH * top:
+        return 0  # no clear period: random roughness, not corrugation
+    return next(s for s, x in zip(scales, lv.tolist(), strict=True) if x <= 1.5 * best)
+
+
+def _moving_mean(x: FloatArray, length: int) -> FloatArray:
+    """Centred mean over ``length`` samples (ends: the nearest full window's); a sine
+    of period ``length`` (and its harmonics) is removed exactly."""
+    if length <= 1 or x.size < length:
+        return x.copy()
+    c = np.concatenate(([0.0], np.cumsum(x)))
+    m = (c[length:] - c[:-length]) / length  # mean of x[i : i + length]
+    lead = (length - 1) // 2
+    out = np.empty(x.size)
+    out[lead : lead + m.size] = m
+    out[:lead] = m[0]
+    out[lead + m.size :] = m[-1]
     return out
 
 
@@ -1103,26 +1188,28 @@ def _straight_edge(
     return a, b, q, depth
 
 
-def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float) -> float:
+def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float,
+                   s: int | None = None) -> float:
     """:attr:`DipCandidate.rise_m`: near the deepest point, the largest change over
-    20 mm beyond the mean change of the 20 mm either side.
+    ``s`` samples (default 20 mm) beyond the mean change of the ``s`` either side.
 
     The rail ends of a joint meet at the bottom of its dip, rarely at one height; a
     weld's dip is smooth there (its slope is zero at the bottom and varies linearly,
     so the comparison cancels it). Measured on the profile as it is: a 20 mm change
-    lies far above the geometry filter's high-pass.
+    lies far above the geometry filter's high-pass. In corrugation, ``s`` is its
+    period (:func:`_corrugation_period`), at which a sine reads zero and a step still
+    reads its height.
     """
-    s = max(round(0.02 / dx_m), 1)
-    w = max(2 * s, round(0.1 * (b - a)))
-    lo, hi = max(q - w - s, a), min(q + w + s, b) + 1
+    s20 = max(round(0.02 / dx_m), 1)
+    s = s20 if s is None else s
+    w = max(2 * s20, round(0.1 * (b - a)))
+    if s == s20:
+        lo, hi = max(q - w - s, a), min(q + w + s, b) + 1
+    else:  # a longer scale reaches beyond short shoulders: the rail there is needed
+        lo, hi = max(q - w - s, 0), min(q + w + s, h.size - 1) + 1
     if hi - lo <= 3 * s or not v[lo:hi].all():
         return math.nan
-    seg = h[lo:hi]
-    r = seg[s:] - seg[:-s]  # the change over 20 mm from each sample
-    # against the mean change of the 20 mm before and after: a smooth dip's slope
-    # varies linearly at its bottom and cancels; a step between rail ends does not
-    jump = r[s:-s] - 0.5 * (r[: -2 * s] + r[2 * s :])
-    return float(np.max(np.abs(jump)))
+    return float(np.max(np.abs(_rise_profile(h[lo:hi], s))))
 
 
 def dip_kind(d: DipCandidate, dx_m: float, settings: AnalysisSettings) -> Kind:
