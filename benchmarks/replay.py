@@ -14,7 +14,7 @@ Prints:
   (target: within 10 %, and under 1 GB).
 
 Runs are made by the firmware simulator's linear tier (``firmware_sim``) in a temporary
-folder. Usage: ``python benchmarks/replay.py [--minutes 10] [--memory]``.
+folder. Usage: ``python benchmarks/replay.py [--minutes 10] [--runs 2] [--stages] [--memory]``.
 """
 
 from __future__ import annotations
@@ -221,14 +221,21 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--memory", action="store_true", help="also compare 10 vs 60 minutes")
     ap.add_argument("--stages", action="store_true", help="also time the stages")
+    ap.add_argument("--runs", type=int, default=2,
+                    help="replays timed, each in a fresh process (the best is the figure)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         path = make_run(folder, args.minutes)
-        wall, rss = replay(path, folder)
+        # several fresh processes: the first, right after the simulation wrote the run,
+        # has measured up to 20 % slower than the next ones on this machine
+        runs = [replay(path, folder) for _ in range(max(1, args.runs))]
+        wall, rss = min(r[0] for r in runs), max(r[1] for r in runs)
         ratio = args.minutes * 60.0 / wall
-        print(f"replay of {args.minutes:g} min, 4 ch x 25.6 kHz: {wall:.1f} s wall -> "
-              f"{ratio:.1f}x real time (target >= 60x); peak RSS {rss:.0f} MB")
+        walls = ", ".join(f"{r[0]:.1f}" for r in runs)
+        print(f"replay of {args.minutes:g} min, 4 ch x 25.6 kHz: {wall:.1f} s wall (best of "
+              f"runs {walls} s) -> {ratio:.1f}x real time (target >= 60x); peak RSS "
+              f"{rss:.0f} MB")
         dsp_floor(path)
         if args.stages:
             stages(path, folder)
