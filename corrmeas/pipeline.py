@@ -262,7 +262,11 @@ class _ChannelChain:
         lost = np.isnan(x)
         any_lost = bool(lost.any())
         x0 = np.where(lost, 0.0, x) if any_lost else x
-        if len(self.firs) == 1:
+        if any_lost and lost.all():  # nothing to filter (a gap, a stretch not analysed):
+            for fir in self.firs:  # the history only, which is what the output would use
+                fir.advance(x0)
+            y = np.full(n, np.nan)
+        elif len(self.firs) == 1:
             y = self.firs[0].push(x0)
         else:  # each model's filter where it is in force; the others only keep their history
             chainage = cfg.run.start_chainage_m + cfg.run.sign * d[k0:]

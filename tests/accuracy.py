@@ -184,7 +184,7 @@ SMOOTH_CASES = [Case("smooth", 60, seed=31), Case("smooth", 100, seed=32)]
 
 def table(outcomes: list[Outcome]) -> str:
     """The accuracy table as text."""
-    rows = ["kind         km/h  λ mm   p-p/depth µm  found  λ err %  p-p/depth err %  "
+    rows = ["kind          km/h  λ mm   p-p/depth µm  found  λ err %  p-p/depth err %  "
             "start m  end m  chainage m  corr. findings"]
     for o in outcomes:
         c = o.case
@@ -194,7 +194,7 @@ def table(outcomes: list[Outcome]) -> str:
         if c.corr_ptp_um:  # a dip in corrugation: its wavelength in the λ column
             kind, lam = f"{c.kind} in corr", c.corr_wavelength_m
         rows.append(
-            f"{kind:<12} {c.speed_kmh:>4.0f}  {lam * 1e3:>5.0f}  {size:>12.0f}  "
+            f"{kind:<13} {c.speed_kmh:>4.0f}  {lam * 1e3:>5.0f}  {size:>12.0f}  "
             f"{'yes' if o.found else 'NO':>5}  {o.wavelength_err * 100:>7.2f}  {err * 100:>15.1f}  "
             f"{o.start_err_m:>7.2f}  {o.end_err_m:>5.2f}  {o.chainage_err_m:>10.3f}  "
             f"{o.corrugation_findings:>14d}"

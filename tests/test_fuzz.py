@@ -447,3 +447,26 @@ def test_fuzz_ten_thousand_damaged_inputs(tmp_path):
     assert grown_mib < 512
     assert elapsed < 120 * max(scale, 1.0)
 
+
+
+@settings(max_examples=30, deadline=None)
+@given(cuts=st.lists(st.integers(0, 10**6), max_size=5), data=st.data())
+def test_frames_dropped_under_overload_are_not_analysed_never_lost(cuts, data):
+    """Frames a live capture dropped from processing arrive marked (NOT_ANALYSED_FLAG):
+    their samples are NaN and counted ``not_analysed``, nothing is ``frames_lost``, the
+    odometer latches among them are used, whatever the batching."""
+    frames = faults.clean(2.0)
+    a = data.draw(st.integers(0, frames.size - 1))
+    b = data.draw(st.integers(a + 1, frames.size))
+    marked = frames.copy()
+    marked["flags"][a:b] |= lf.NOT_ANALYSED_FLAG
+    plain, dec = _decode(frames, []), _decode(marked, cuts)
+    assert dec.frames_in == plain.frames_in == frames.size
+    irr = dec.log.summary()
+    is_aba = np.isin(frames["arbitration_id"][a:b], list(dbc.ABA_IDS))
+    assert irr["not_analysed"] == int(is_aba.sum())
+    assert irr["frames_lost"] == 0
+    assert irr["odometer_gap"] == 0
+    others = plain.log.summary()
+    assert others.pop("not_analysed") == 0
+    assert {k: v for k, v in irr.items() if k != "not_analysed"} == others

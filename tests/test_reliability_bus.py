@@ -368,7 +368,9 @@ def test_capture_reopens_keeps_flushing_and_caps_messages(tmp_path):
 
 def test_overload_drops_processing_never_recording(tmp_path, vehicle, monkeypatch, capsys):
     """Processing slower than the bus, a small queue: batches are dropped from processing
-    only, counted and reported; the recording has every frame."""
+    only, counted and reported; the recording has every frame. The dropped frames still
+    reach the decoder, marked: their samples count as ``not_analysed``, not as frames lost,
+    and their odometer latches keep the chainage whole (no odometer gap)."""
 
     class SmallQueue(live_mod.LiveCapture):
         def __init__(self, *a, **kw):
@@ -391,7 +393,13 @@ def test_overload_drops_processing_never_recording(tmp_path, vehicle, monkeypatc
     s = json.loads(paths["json"].read_text())["summary"]
     dropped = s["frames"]["not_analysed_overload"]
     assert dropped > 0
-    assert s["frames"]["in"] + dropped == f.size  # every frame analysed or counted
+    assert s["frames"]["in"] == f.size  # every frame reached the decoder
+    irr = s["irregularities"]
+    sample_frames = int(np.isin(f["arbitration_id"], list(dbc.ABA_IDS)).sum())
+    assert 0 < irr["not_analysed"] <= dropped  # the sample frames among the dropped
+    assert irr["not_analysed"] < sample_frames
+    assert irr["frames_lost"] == 0  # the bus lost nothing
+    assert irr["odometer_gap"] == 0
     out = capsys.readouterr().out.splitlines()[0]
     assert out == (f"received {f.size} frames, recorded {f.size}, not analysed (overload) "
                    f"{dropped}, bus errors 0")

@@ -233,3 +233,27 @@ def _subsequence(sub, full):
             j += 1
     assert j == len(want), "the witness saw a frame the sender never sent"
     return full[pick]
+
+
+def test_receive_buffer_is_raised_on_real_vcan0():
+    """The bus ``corrmeas live`` opens on a real vcan0 has the 4 MiB receive buffer it asks
+    for (the kernel doubles what is set; as root ``SO_RCVBUFFORCE`` passes rmem_max)."""
+    import os
+    import socket
+    from pathlib import Path
+
+    from corrmeas import cli
+
+    args = cli.build_parser().parse_args(
+        ["record", "--interface", "socketcan", "--channel", sc.CHANNEL, "x.mcap"])
+    bus = cli._open_bus(args)
+    try:
+        got = bus.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    finally:
+        bus.shutdown()
+    with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as plain:
+        default = plain.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    limit = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    want = cli.RECEIVE_BUFFER_BYTES if os.geteuid() == 0 else min(cli.RECEIVE_BUFFER_BYTES, limit)
+    assert got >= want
+    assert got > 4 * default  # (the kernel's default: ~208 KiB)

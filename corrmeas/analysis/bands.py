@@ -708,9 +708,12 @@ def block_band_stats(
     rms = np.full((nb, count), np.nan)
     ok = np.zeros((nb, count), dtype=bool)
     w_max = max(half_windows, default=0)
+    support = [_support(bad, centres, K + W, x.size)
+               for K, W in zip(bank.half, half_windows, strict=True)]
+    if not any(o.any() for o in support):  # (a gap) no output point is usable: no filtering
+        return ptp, rms, ok
     ys = bank.filter(x, first - w_max, first + step * (count - 1) + w_max + 1)
-    for i, (y, K, W) in enumerate(zip(ys, bank.half, half_windows, strict=True)):
-        o = _support(bad, centres, K + W, x.size)
+    for i, (y, o, W) in enumerate(zip(ys, support, half_windows, strict=True)):
         if not o.any():
             continue
         size = 2 * W + 1

@@ -1000,6 +1000,8 @@ def detect_dips(
     list of DipCandidate
     """
     n = height_m.size
+    if not valid.any():  # a gap: nothing to find (and nothing to compute)
+        return []
     h0 = np.where(valid, height_m, 0.0)
     n_close = _odd(settings.dip_closing_m / dx_m)
     half_c = n_close // 2

@@ -30,6 +30,7 @@ from corrmeas.decode.irregularities import Irregularity, IrregularityLog
 from corrmeas.decode.reassembly import Reassembler, SampleRun
 from corrmeas.errors import DecodeError
 from corrmeas.protocol import dbc
+from corrmeas.protocol.logformat import NOT_ANALYSED_FLAG
 
 _ABA_LEN = dbc.layout("ABA_0").length
 _ODO_ID = dbc.MESSAGE_IDS["ODOMETER"]
@@ -188,6 +189,9 @@ class FrameDecoder:
         self._odo_recent: deque[int] = deque(maxlen=64)
         self._odo_max: int | None = None
         self._odo_last: tuple[int, int] | None = None  # (SampleIndex, PulseCount) accepted
+        # per channel, SampleIndex of frames a live capture dropped from processing
+        # (NOT_ANALYSED_FLAG) not yet through the gate and the reassembly
+        self._skipped: dict[int, NDArray[np.int64]] = {}
 
     def push(self, frames: np.ndarray) -> Decoded:
         """Decode one batch of raw frames (its irregularities logged in sample order)."""
@@ -226,9 +230,14 @@ class FrameDecoder:
             if extra:
                 self.log.add(Irregularity("wrong_length", None, None, extra, "more"))
         good = known & ~wrong
+        marked = (frames["flags"] & NOT_ANALYSED_FLAG) != 0
+        any_marked = bool(marked.any())
         runs: list[SampleRun] = []
         for ch in self.channels:
             sel = good & (ids == _ABA_ID0 + ch)
+            if any_marked and (sel & marked).any():
+                idx = _raw_index(frames["data"][sel & marked], _ABA_ID0 + ch)
+                self._skipped[ch] = np.union1d(self._skipped.get(ch, idx[:0]), idx)
             if sel.any():
                 runs += self._aba(ch, frames["data"][sel], clock[sel])
         self._check_silence()
@@ -419,6 +428,22 @@ class FrameDecoder:
                                       int(invalid.sum()), "frames flagged not valid"))
             samples = samples.copy()
             samples[invalid] = np.nan  # never analysed, shown as missing
+        skipped = self._skipped.get(ch)
+        if skipped is not None:
+            drop = np.isin(b.sample_index, skipped)
+            if drop.any():  # dropped from processing under overload: missing, not lost
+                self.log.add(Irregularity("not_analysed", ch, int(b.sample_index[drop][0]),
+                                          int(drop.sum()), "dropped from processing (overload)"))
+                samples = samples.copy() if samples is b.samples else samples
+                samples[drop] = np.nan
+                skipped = np.setdiff1d(skipped, b.sample_index[drop], assume_unique=True)
+            reasm = self._reasm[ch]
+            if reasm.next_index is not None:  # (rejected or duplicate ones never come)
+                skipped = skipped[skipped >= reasm.next_index]
+            if skipped.size:
+                self._skipped[ch] = skipped
+            else:
+                del self._skipped[ch]
         return self._reasm[ch].push(b.sample_index, samples, (flags & 0xFF).astype(np.uint8))
 
     def _odometer(self, data: NDArray[np.uint8], at: NDArray[np.int64], final: bool = False

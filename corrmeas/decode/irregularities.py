@@ -17,6 +17,7 @@ KINDS = (
     "odometer_gap",     # odometer latches missing (count = latches)
     "channel_silent",   # a configured channel that sent nothing for a while
     "bad_payload",      # a payload that decodes to impossible values
+    "not_analysed",     # sample frames a live capture dropped from processing (overload)
 )
 
 

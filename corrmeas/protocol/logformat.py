@@ -171,6 +171,12 @@ class FrameFlags(enum.IntFlag):
 
 _FD_BRS: Final = int(FrameFlags.IS_FD | FrameFlags.BITRATE_SWITCH)
 
+NOT_ANALYSED_FLAG: Final = 0x80
+"""A ``flags`` bit that is never in a file (the writer rejects bits 6–7): set by a live
+capture on the frames it dropped from processing under overload (they are recorded as
+they came). The decoder takes their clock, odometer and status as usual and their samples
+as missing, counted ``not_analysed``: a hole it can tell from frames lost on the bus."""
+
 
 class DamagedRunError(DamagedLogError):
     """A run file is damaged; every batch before :attr:`offset` was read.

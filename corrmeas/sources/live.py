@@ -5,7 +5,11 @@ A receiver thread reads the bus, groups frames into small batches (at most
 arrived is written, whatever happens downstream — and then offers it to the
 processing queue. The queue is bounded: when processing falls behind, batches are
 dropped from *processing only* and counted (``dropped_frames``); the recording is
-never affected. The recorder flushes a chunk at least every second, also on a quiet
+never affected. A dropped batch still goes to the processing side, marked
+(:data:`~corrmeas.protocol.logformat.NOT_ANALYSED_FLAG`), in front of the next batch that
+fits: the decoder takes its clock and odometer and counts its samples ``not_analysed``,
+so the report tells frames skipped under overload from frames lost on the bus, and the
+chainage has no hole. The recorder flushes a chunk at least every second, also on a quiet
 bus, so a power cut loses at most about a second.
 
 A bus error (interface down, controller error) is counted and the receiver keeps
@@ -32,7 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from corrmeas.protocol.logformat import FRAME_DTYPE, RunWriter, frames_from_messages
+from corrmeas.protocol.logformat import (
+    FRAME_DTYPE,
+    NOT_ANALYSED_FLAG,
+    RunWriter,
+    frames_from_messages,
+)
 
 _FD_LENGTHS = np.array([*range(9), 12, 16, 20, 24, 32, 48, 64])
 _MAX_MESSAGES = 20
@@ -77,12 +86,15 @@ class LiveCapture:
         Longest time a frame waits before its batch is handed on.
     bus_factory : callable, optional
         Reopens the bus after repeated errors.
+    max_skipped_frames : int
+        Dropped frames kept (marked) for the processing side while the queue is full;
+        beyond, the oldest are forgotten and their holes reported as frames lost.
     """
 
     def __init__(self, bus: Any, recorder: RunWriter | None = None, *, queue_batches: int = 512,
                  batch_s: float = 0.02, max_batch: int = 1024,
-                 bus_factory: Callable[[], Any] | None = None, reopen_after_s: float = 1.0
-                 ) -> None:
+                 bus_factory: Callable[[], Any] | None = None, reopen_after_s: float = 1.0,
+                 max_skipped_frames: int = 200_000) -> None:
         self.bus = bus
         self.recorder = recorder
         self.batch_s = batch_s
@@ -90,6 +102,9 @@ class LiveCapture:
         self.bus_factory = bus_factory
         self.reopen_after_s = reopen_after_s
         self.queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=queue_batches)
+        self.max_skipped_frames = max_skipped_frames
+        self._skipped: list[np.ndarray] = []  # dropped batches not yet handed on, marked
+        self._n_skipped = 0
         self.stats = CaptureStats()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="corrmeas-rx", daemon=True)
@@ -139,13 +154,31 @@ class LiveCapture:
         if self.recorder is not None:
             self.recorder.add_batch(frames)
             self.stats.frames_recorded += frames.size
+        item = frames
+        if self._skipped:  # the frames dropped before go first, marked, in arrival order
+            item = np.concatenate([*self._skipped, frames])
         try:
-            self.queue.put_nowait(frames)
-            self.stats.frames_queued += frames.size
-            self.stats.arrival_s.append(time.monotonic())
+            self.queue.put_nowait(item)
         except queue.Full:
             self.stats.dropped_frames += frames.size
             self.stats.dropped_batches += 1
+            self._skip(frames)
+            return
+        self.stats.frames_queued += frames.size
+        self.stats.arrival_s.append(time.monotonic())
+        self._skipped, self._n_skipped = [], 0
+
+    def _skip(self, frames: np.ndarray) -> None:
+        """Keep a dropped batch, marked ``NOT_ANALYSED_FLAG``, for the processing side (its
+        odometer and clock keep the chainage whole; its samples count as not analysed, not
+        lost). At most ``max_skipped_frames`` are kept: beyond, the oldest are forgotten and
+        their holes are reported as frames lost."""
+        marked = frames.copy()
+        marked["flags"] |= NOT_ANALYSED_FLAG
+        self._skipped.append(marked)
+        self._n_skipped += marked.size
+        while self._n_skipped > self.max_skipped_frames and len(self._skipped) > 1:
+            self._n_skipped -= self._skipped.pop(0).size
 
     def _loop(self) -> None:
         msgs: list[Any] = []
@@ -191,6 +224,9 @@ class LiveCapture:
         except BaseException as err:  # surfaced to the consumer, never lost silently
             self.error = err
         finally:
+            if self._skipped:  # the last dropped batches: waits, as the end of stream does
+                self.queue.put(np.concatenate(self._skipped))
+                self._skipped, self._n_skipped = [], 0
             self.queue.put(None)  # end of stream (blocks only if the consumer is gone)
 
     def _reopen(self) -> None:
