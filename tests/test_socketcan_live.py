@@ -237,7 +237,9 @@ def _subsequence(sub, full):
 
 def test_receive_buffer_is_raised_on_real_vcan0():
     """The bus ``corrmeas live`` opens on a real vcan0 has the 4 MiB receive buffer it asks
-    for (the kernel doubles what is set; as root ``SO_RCVBUFFORCE`` passes rmem_max)."""
+    for: the kernel reports twice what was set (its bookkeeping overhead), and as root
+    ``SO_RCVBUFFORCE`` passes ``net.core.rmem_max``. (The VM's default is already 4 MiB
+    reported, 2 MiB set: only the doubled request tells the two apart.)"""
     import os
     import socket
     from pathlib import Path
@@ -254,6 +256,8 @@ def test_receive_buffer_is_raised_on_real_vcan0():
     with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as plain:
         default = plain.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
     limit = int(Path("/proc/sys/net/core/rmem_max").read_text())
-    want = cli.RECEIVE_BUFFER_BYTES if os.geteuid() == 0 else min(cli.RECEIVE_BUFFER_BYTES, limit)
-    assert got >= want
-    assert got > 4 * default  # (the kernel's default: ~208 KiB)
+    asked = cli.RECEIVE_BUFFER_BYTES if os.geteuid() == 0 else min(cli.RECEIVE_BUFFER_BYTES,
+                                                                  limit)
+    assert got >= 2 * asked
+    if 2 * asked > default:
+        assert got > default
