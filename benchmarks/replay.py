@@ -161,8 +161,10 @@ def dsp_floor(path: Path) -> None:
           f"ratio {t_dsp / t_fft:.2f}x (target <= 3x)")
 
 
-def stages(path: Path, folder: Path) -> None:
-    """Replay in this process with the main stages timed (wall s, shares of the total)."""
+def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
+    """Replay in this process with the main stages timed (wall s, shares of the total);
+    with ``fresh_wall`` (the best fresh-process replay) also what the fresh process spends
+    beyond it (imports, the recording's set-up)."""
     import collections
 
     import corrmeas.analysis.analyzer as an
@@ -210,6 +212,9 @@ def stages(path: Path, folder: Path) -> None:
     others = total - spent["analysis"]
     print(f"  {'all but the analysis':28s} {others:6.1f} s  -> "
           f"{path_minutes(path) * 60 / others:.1f}x real time (the ceiling of a faster analysis)")
+    if fresh_wall is not None:
+        print(f"  {'fresh process beyond this':28s} {fresh_wall - total:6.1f} s  (imports, "
+              "set-up; the in-process run has them already, and a warm page cache)")
 
 
 def path_minutes(path: Path) -> float:
@@ -233,12 +238,13 @@ def main() -> None:
         wall, rss = min(r[0] for r in runs), max(r[1] for r in runs)
         ratio = args.minutes * 60.0 / wall
         walls = ", ".join(f"{r[0]:.1f}" for r in runs)
+        rrd_mb = path.with_suffix(".rrd").stat().st_size / 1e6
         print(f"replay of {args.minutes:g} min, 4 ch x 25.6 kHz: {wall:.1f} s wall (best of "
               f"runs {walls} s) -> {ratio:.1f}x real time (target >= 60x); peak RSS "
-              f"{rss:.0f} MB")
+              f"{rss:.0f} MB; .rrd {rrd_mb:.0f} MB ({rrd_mb / args.minutes:.1f} MB per minute)")
         dsp_floor(path)
         if args.stages:
-            stages(path, folder)
+            stages(path, folder, wall)
         if args.memory:
             rss_by_len = {args.minutes: rss}
             long = make_run(folder, 60.0)
