@@ -407,6 +407,40 @@ def test_overload_drops_processing_never_recording(tmp_path, vehicle, monkeypatc
     assert 0.0 < share < 1.0
 
 
+def test_overload_keeps_a_bounded_number_of_dropped_frames_for_the_decoder(tmp_path):
+    """Processing stuck (nobody consumes): the capture keeps at most ``max_skipped_frames``
+    (plus the newest batch) of the dropped frames for the decoder, marked; older ones are
+    forgotten, and their hole is ``frames_lost``. The recording has every frame."""
+    from corrmeas.decode.frames import FrameDecoder
+    from corrmeas.protocol.logformat import NOT_ANALYSED_FLAG
+
+    f = faults.clean(3.0)
+    channel = "rel-skip-bound"
+    rx = can.Bus(interface="virtual", channel=channel, fd=True)
+    w = RunWriter(tmp_path / "x.mcap")
+    cap = live_mod.LiveCapture(rx, w, queue_batches=1, max_batch=100,
+                               max_skipped_frames=300).start()
+    send(channel, f)
+    _wait(lambda: cap.stats.frames_received == f.size, what="every frame received")
+    cap.stop(timeout_s=0.2)  # the receiver then waits to hand on what it kept
+    batches = list(cap.batches())
+    rx.shutdown()
+    w.close()
+    assert_recorded_exactly(tmp_path / "x.mcap", f)
+    got = np.concatenate(batches)
+    marked = (got["flags"] & NOT_ANALYSED_FLAG) != 0
+    assert 0 < int(marked.sum()) <= 300 + 100
+    assert got.size - int(marked.sum()) == cap.stats.frames_queued  # the first batch only
+    np.testing.assert_array_equal(got["data"][marked], f["data"][f.size - int(marked.sum()):])
+    dec = FrameDecoder(faults.CHANNELS, faults.FS)
+    for b in batches:
+        dec.push(b)
+    dec.flush()
+    irr = dec.log.summary()
+    assert irr["not_analysed"] > 0  # the kept ones
+    assert irr["frames_lost"] > 0  # the forgotten ones
+
+
 # ------------------------------------------------------------ frames no bus should carry
 
 
