@@ -103,7 +103,7 @@ class LiveCapture:
         self.reopen_after_s = reopen_after_s
         self.queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=queue_batches)
         self.max_skipped_frames = max_skipped_frames
-        self._skipped: list[np.ndarray] = []  # dropped batches not yet handed on, marked
+        self._skipped: deque[np.ndarray] = deque()  # dropped batches not yet handed on, marked
         self._n_skipped = 0
         self.stats = CaptureStats()
         self._stop = threading.Event()
@@ -154,19 +154,20 @@ class LiveCapture:
         if self.recorder is not None:
             self.recorder.add_batch(frames)
             self.stats.frames_recorded += frames.size
-        item = frames
-        if self._skipped:  # the frames dropped before go first, marked, in arrival order
-            item = np.concatenate([*self._skipped, frames])
-        try:
-            self.queue.put_nowait(item)
-        except queue.Full:
+        # this thread is the queue's only producer: room seen here is still there below
+        if self.queue.full():
             self.stats.dropped_frames += frames.size
             self.stats.dropped_batches += 1
             self._skip(frames)
             return
+        # the frames dropped before go first, marked, in arrival order (joined only now
+        # that they are handed on, not at every batch dropped while the queue is full)
+        self.queue.put_nowait(np.concatenate([*self._skipped, frames]) if self._skipped
+                              else frames)
         self.stats.frames_queued += frames.size
         self.stats.arrival_s.append(time.monotonic())
-        self._skipped, self._n_skipped = [], 0
+        self._skipped.clear()
+        self._n_skipped = 0
 
     def _skip(self, frames: np.ndarray) -> None:
         """Keep a dropped batch, marked ``NOT_ANALYSED_FLAG``, for the processing side (its
@@ -178,7 +179,7 @@ class LiveCapture:
         self._skipped.append(marked)
         self._n_skipped += marked.size
         while self._n_skipped > self.max_skipped_frames and len(self._skipped) > 1:
-            self._n_skipped -= self._skipped.pop(0).size
+            self._n_skipped -= self._skipped.popleft().size
 
     def _loop(self) -> None:
         msgs: list[Any] = []
@@ -226,7 +227,8 @@ class LiveCapture:
         finally:
             if self._skipped:  # the last dropped batches: waits, as the end of stream does
                 self.queue.put(np.concatenate(self._skipped))
-                self._skipped, self._n_skipped = [], 0
+                self._skipped.clear()
+                self._n_skipped = 0
             self.queue.put(None)  # end of stream (blocks only if the consumer is gone)
 
     def _reopen(self) -> None:
