@@ -1058,10 +1058,9 @@ def detect_dips(
         a, b, q, depth = cand
         if depth < t or (b - a) * dx_m > settings.dip_max_length_m:
             continue
-        s = max(round(0.02 / dx_m), 1)  # the rail-end step's scale: 20 mm
+        # the rise at the corrugation's period, where it reads zero (else at 20 mm)
         period = _corrugation_period(height_m, valid, a, b, dx_m)
         if period:
-            s = period  # the rise at the corrugation's period: there it reads zero
             lo = max(p - max_half - period, 0)
             hi = min(p + max_half + period + 1, n)
             # a weld-length dip many periods long: its depth with the corrugation nulled
@@ -1078,7 +1077,7 @@ def detect_dips(
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
         out.append(DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
-                                _rail_end_rise(height_m, valid, a, b, q, dx_m, s)))
+                                _rail_end_rise(height_m, valid, a, b, q, dx_m, period or None)))
     return out
 
 
