@@ -12,6 +12,7 @@ from corrmeas.cli import main
 from corrmeas.protocol.logformat import load_run, messages_from_frames
 from tests import framegen
 from tests.test_pipeline import CFG, CFG_TEXT
+from tests.virtualbus import wait_for_receiver
 
 
 def _send(channel, frames, rate_hz=None):
@@ -32,26 +33,12 @@ def vehicle(tmp_path):
     return p
 
 
-def _wait_for_receiver(channel, thread, timeout_s=60.0):
-    """Until main() has opened its bus on the virtual ``channel`` (a fixed sleep lost the
-    frames on a busy machine: the virtual bus delivers only to buses already open)."""
-    from can.interfaces import virtual
-
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and thread.is_alive():
-        with virtual.channels_lock:
-            if virtual.channels.get(channel):
-                return
-        time.sleep(0.01)
-    raise AssertionError(f"corrmeas live did not open the virtual channel {channel!r}")
-
-
 def _live(args, channel, frames, extra=()):
     rc = {}
     t = threading.Thread(target=lambda: rc.setdefault("rc", main(
         ["live", "--interface", "virtual", "--channel", channel, *map(str, args), *extra])))
     t.start()
-    _wait_for_receiver(channel, t)
+    wait_for_receiver(channel, t)
     _send(channel, frames)
     t.join(60)
     assert not t.is_alive()

@@ -22,7 +22,6 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from can.interfaces import virtual
 
 from corrmeas import cli
 from corrmeas.errors import ConfigError
@@ -34,6 +33,7 @@ from corrmeas.sinks.profile import read_profile
 from corrmeas.sources import live as live_mod
 from tests import faults
 from tests.test_pipeline import CFG, CFG_TEXT
+from tests.virtualbus import has_receiver, wait_for_receiver
 
 FS = CFG.daq.sample_rate_hz
 GRID_PER_SAMPLE = faults.SPEED_MS / FS / 1e-3  # grid points (1 mm) per sample at 10 m/s
@@ -84,7 +84,7 @@ def _wait(cond, timeout=20.0, what="condition"):
 def send(channel: str, frames: np.ndarray, pause: tuple[int, float] | None = None,
          during_pause=None) -> None:
     """Put frames on a virtual channel once a receiver is there (pausing where asked)."""
-    _wait(lambda: channel in virtual.channels, what=f"a receiver on {channel}")
+    wait_for_receiver(channel, timeout_s=20.0)
     with can.Bus(interface="virtual", channel=channel, fd=True) as bus:
         for i, msg in enumerate(messages_from_frames(frames)):
             if pause is not None and i == pause[0]:
@@ -303,7 +303,7 @@ def test_interface_down_and_up_is_survived_and_reported(tmp_path, vehicle, monke
     monkeypatch.setattr(cli, "_open_bus", open_bus)
 
     def sender():
-        _wait(lambda: link.opens == 1 and channel in virtual.channels, what="the bus")
+        _wait(lambda: link.opens == 1 and has_receiver(channel), what="the bus")
         with can.Bus(interface="virtual", channel=channel, fd=True) as bus:
             msgs = list(messages_from_frames(clean))
             for m in msgs[:b]:
