@@ -135,6 +135,9 @@ class _ChannelAnalysis:
 
     def push(self, grid: DistanceGrid) -> list[tuple[BandTrace, tuple[SectionSpectrum, ...]]]:
         out = []
+        if self.next_index is None:  # sections on a grid fixed to the place on the rail
+            hop = round(self.analyzer.settings.section_m / 2 / self.dx)
+            self.next_index = grid.first_index - grid.first_index % hop
         if self.next_index is not None:
             j = self.next_index
             while j < grid.first_index:

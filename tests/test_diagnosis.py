@@ -244,9 +244,14 @@ def test_one_run_is_undecided_and_the_mcap_runs_replay(runs, tmp_path, capsys):
 
 @pytest.mark.slow
 def test_one_accelerating_run_decides_by_itself(tmp_path):
-    """30 → 90 km/h over 130 m: the 350 Hz input at 10–17 m/s (λ 30–48 mm, cut into
-    patches by the analysis), a 60 mm corrugation at 19–24 m/s (split into pieces)."""
-    feats = resonance(1010.0, 1050.0, F_RES, 30.0) + corrugation(1065.0, 1120.0, LAM, 30.0)
+    """30 → 90 km/h over 130 m: the 350 Hz input at 11–18 m/s (λ 33–51 mm, cut into
+    patches by the analysis), a 60 mm corrugation at 20–24 m/s (split into pieces).
+
+    At 30–40 km/h the input's wavelength sweeps by 8–10 % per 5 m section hop, beyond
+    the 5 % tolerance of a patch: whether a patch forms there depends on where the
+    section grid (fixed to the place on the rail) falls. The input starts at 1015 m;
+    moved by 0–4 m against the grid, it is still classified fixed-frequency."""
+    feats = resonance(1015.0, 1060.0, F_RES, 30.0) + corrugation(1070.0, 1125.0, LAM, 30.0)
     simulate(RunSpec("acc", 30.0, feats, seed=5, length_m=130.0, final_kmh=90.0), tmp_path)
     out = tmp_path / "acc.json"
     assert main(["diagnose", str(tmp_path / "acc.report.json"), "--json", str(out)]) == 0
