@@ -114,7 +114,9 @@ class _ChannelAnalysis:
 
     Grid indices missing between pieces (gaps, standstill, slow stretches) are passed on
     as invalid samples, so the analysis sees the run's true geometry of distance and never
-    bridges a gap.
+    bridges a gap. So are those before the first piece back to a multiple of the section
+    hop of the path (the place on the rail, for every axle): the two axles of a rail cut
+    it into the same sections.
     """
 
     max_fill = 1_000_000  # samples per filler chunk
@@ -135,17 +137,18 @@ class _ChannelAnalysis:
 
     def push(self, grid: DistanceGrid) -> list[tuple[BandTrace, tuple[SectionSpectrum, ...]]]:
         out = []
-        if self.next_index is None:  # sections on a grid fixed to the place on the rail
+        if self.next_index is None:
+            # the run starts at a multiple of the section hop of the path (the place on
+            # the rail): the sections of every channel of a rail fall on the same places
             hop = round(self.analyzer.settings.section_m / 2 / self.dx)
             self.next_index = grid.first_index - grid.first_index % hop
-        if self.next_index is not None:
-            j = self.next_index
-            while j < grid.first_index:
-                n = min(self.max_fill, grid.first_index - j)
-                nan = np.full(n, np.nan)
-                r = self.analyzer.push(self._profile(j, nan, np.zeros(n, bool), nan))
-                out.append((r.bands, r.sections))
-                j += n
+        j = self.next_index
+        while j < grid.first_index:
+            n = min(self.max_fill, grid.first_index - j)
+            nan = np.full(n, np.nan)
+            r = self.analyzer.push(self._profile(j, nan, np.zeros(n, bool), nan))
+            out.append((r.bands, r.sections))
+            j += n
         r = self.analyzer.push(self._profile(grid.first_index, grid.values, None, grid.speed_ms))
         out.append((r.bands, r.sections))
         self.next_index = grid.first_index + grid.values.size

@@ -2,10 +2,12 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from corrmeas.analysis.axles import seen_by
 from corrmeas.analysis.findings import Finding
+from corrmeas.pipeline import Pipeline
 from corrmeas.session import Outputs, Session
 from firmware_sim.run import frames as sim_frames
 from firmware_sim.scenario import parse_scenario
@@ -110,3 +112,23 @@ def test_both_axles_of_a_rail_find_its_corrugation_and_weld(tmp_path):
     assert doc["summary"]["findings_confirmed"] == {"corrugation": 2, dip: 2}
     assert f"also found by another axle of their rail: corrugation 2, {dip} 2" in (
         summary.paragraph())
+
+
+def test_the_axles_of_a_rail_share_the_section_grid():
+    """Each channel's sections start at multiples of the 5 m hop of its path (the place
+    on the rail), whatever its first sample: the two axles (2.5 m apart, i.e. half a
+    hop) analyse the same stretches of rail. Counted from each channel's own first
+    sample, they were 2.5 m apart."""
+    sc = parse_scenario(SCENARIO, where="two-axle test")
+    fr = sim_frames(sc)
+    p = Pipeline(sc.config)
+    starts: dict[int, list[float]] = {0: [], 2: []}
+    results = [p.push(fr[i : i + 16384]) for i in range(0, fr.size, 16384)] + [p.finish()]
+    for r in results:
+        for ch, sec in r.sections:
+            if sec.valid:
+                starts[ch].append(sec.path_start_m)
+    assert len(starts[0]) >= 15
+    assert starts[0] == pytest.approx(starts[2], abs=1e-9)
+    hops = np.asarray(starts[0]) / 5.0
+    assert np.abs(hops - np.round(hops)).max() < 1e-9
