@@ -176,6 +176,11 @@ DIP_CASES = [
          seed=33),
     Case("joint", 60, depth_um=400, length_m=0.6, step_um=100, corr_wavelength_m=0.04,
          corr_ptp_um=50, seed=34),
+    # squats in corrugation: the straight edge on the crests read them +25 % and +30 %
+    Case("squat", 60, depth_um=200, length_m=0.06, corr_wavelength_m=0.03, corr_ptp_um=50,
+         seed=42),
+    Case("squat", 60, depth_um=150, length_m=0.08, corr_wavelength_m=0.04, corr_ptp_um=60,
+         seed=44),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]

@@ -87,15 +87,38 @@ def test_dips_do_not_fire_on_corrugation_and_welds_not_as_corrugation():
     assert [f.depth_um for f in res.findings[2:]] == pytest.approx([600, 500, 1000], rel=0.15)
 
 
-def test_squat_inside_corrugation_is_found():
+@pytest.mark.parametrize(("wavelength_m", "ptp_m", "depth_m", "length_m"), [
+    (0.05, 20e-6, 0.25e-3, 0.03), (0.03, 50e-6, 0.2e-3, 0.05), (0.04, 60e-6, 0.15e-3, 0.06),
+    (0.025, 40e-6, 0.15e-3, 0.04), (0.1, 60e-6, 0.2e-3, 0.06)])
+def test_squat_inside_corrugation_is_found_at_its_own_depth(wavelength_m, ptp_m, depth_m,
+                                                           length_m):
+    """A squat is too short for the corrugation's moving mean (it would take the squat
+    too): the sine fitted beside it is taken away. The straight edge on the crests read
+    the squat 3–22 % deep (up to the corrugation's p-p more) before."""
     n = 100_000
-    h = _background(n, 8) + sy.corrugation_patch(n, DX, 20.0, 80.0, 0.05, 20e-6)
-    h += sy.cosine_dip(n, DX, 50.0, 0.03, 0.25e-3)
+    h = _background(n, 8) + sy.corrugation_patch(n, DX, 20.0, 80.0, wavelength_m, ptp_m)
+    h += sy.cosine_dip(n, DX, 50.0, length_m, depth_m)
     res = analyse(Profile.from_height(h))
     assert sorted(f.kind for f in res.findings) == ["corrugation", "squat"]
     (squat,) = [f for f in res.findings if f.kind == "squat"]
-    assert squat.chainage_m == pytest.approx(50.0, abs=0.1)
-    assert squat.depth_um == pytest.approx(250.0 + 10.0, rel=0.15)
+    assert squat.chainage_m == pytest.approx(50.0, abs=0.01)
+    assert squat.depth_um == pytest.approx(depth_m * 1e6, rel=0.02)
+
+
+def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
+    from corrmeas.analysis.findings import _sine_nulled
+
+    n, a, b = 4000, 1960, 2040
+    v = np.ones(n, dtype=bool)
+    x = np.arange(n) * DX
+    sine = 30e-6 * np.sin(2 * np.pi * x / 0.037 + 0.4)
+    out = _sine_nulled(sine, v, a, b, 33, DX)  # the period from the 4 % grid, 11 % off
+    assert out is not None
+    assert np.abs(out[a - 500 : b + 500]).max() < 0.01 * 30e-6  # the phase carried across
+    rough = sy.roughness(n, DX, 20e-6, np.random.default_rng(3), exponent=-2.0, longest_m=3.0)
+    assert _sine_nulled(rough, v, a, b, 33, DX) is None
+    v[b + 10] = False
+    assert _sine_nulled(sine, v, a, b, 33, DX) is None
 
 
 @pytest.mark.parametrize(("wavelength_m", "ptp_m"), [(0.03, 50e-6), (0.04, 80e-6), (0.06, 40e-6),

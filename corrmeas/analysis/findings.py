@@ -1073,6 +1073,15 @@ def detect_dips(
                 nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
                 if nulled is not None:
                     a, b, q, depth = nulled
+            else:
+                # a shorter one (a squat, a short weld): the moving mean would take it too;
+                # the sine fitted to the rail beside it is taken away instead
+                hn = _sine_nulled(height_m, valid, a, b, period, dx_m)
+                if hn is not None:
+                    nulled = _straight_edge(hn, valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                    if nulled is None or nulled[3] < settings.dip_min_depth_m:
+                        continue  # a trough of the corrugation, not a dip
+                    a, b, q, depth = nulled
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
@@ -1131,6 +1140,55 @@ def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float
     if best > _NULL_DEPTH * top:
         return 0  # no clear period: random roughness, not corrugation
     return next(s for s, x in zip(scales, lv.tolist(), strict=True) if x <= 1.5 * best)
+
+
+_SINE_SEARCH_REL = 0.15  # the period is refined within ±15 % of the scale found
+_SINE_FIT_MIN = 0.8  # least share of the rail's variance beside the dip the sine explains
+
+
+def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
+                 dx_m: float) -> FloatArray | None:
+    """``h`` less the corrugation fitted on the rail beside the dip ``[a, b]``, or None.
+
+    On ``_NULL_BESIDE_M`` either side of the shoulders (the dip itself left out), a sine
+    of period P and its second harmonic, over a straight line, are fitted by least squares
+    for P within ±``_SINE_SEARCH_REL`` of ``period`` (0.5 % steps, then 0.05 % around the
+    best); the periodic part of the best fit is subtracted from ``[a − m, b + m]``. The two
+    sides are fitted together, so the phase is carried across the dip: 0.05 % in P is a
+    hundredth of a period over 20 periods. None if the fit explains less than
+    ``_SINE_FIT_MIN`` of the variance beside the dip (not a steady corrugation there).
+    """
+    m = round(_NULL_BESIDE_M / dx_m)
+    if a - m < 0 or b + m + 1 > h.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+        return None
+    t = np.concatenate((np.arange(a - m, a), np.arange(b + 1, b + m + 1))).astype(np.float64)
+    y = h[t.astype(np.intp)]
+    tc = t - 0.5 * (a + b)
+    base = np.column_stack((np.ones_like(tc), tc / m))
+    var = float(np.var(y - base @ np.linalg.lstsq(base, y, rcond=None)[0]))
+    if var <= 0.0:
+        return None
+
+    def fit(P: float) -> tuple[float, NDArray[np.float64]]:
+        w = 2.0 * np.pi * tc / P
+        A = np.column_stack((base, np.cos(w), np.sin(w), np.cos(2 * w), np.sin(2 * w)))
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        return float(np.mean((y - A @ coef) ** 2)), coef
+
+    def best(grid: NDArray[np.float64]) -> float:
+        return float(grid[int(np.argmin([fit(float(P))[0] for P in grid]))])
+
+    P = best(period * (1.0 + np.arange(-_SINE_SEARCH_REL, _SINE_SEARCH_REL + 1e-9, 0.005)))
+    P = best(P * (1.0 + np.arange(-0.005, 0.005 + 1e-9, 0.0005)))
+    res, coef = fit(P)
+    if res > (1.0 - _SINE_FIT_MIN) * var:
+        return None
+    out = np.array(h, dtype=np.float64)
+    x = np.arange(a - m, b + m + 1, dtype=np.float64) - 0.5 * (a + b)
+    w = 2.0 * np.pi * x / P
+    out[a - m : b + m + 1] -= (coef[2] * np.cos(w) + coef[3] * np.sin(w)
+                               + coef[4] * np.cos(2 * w) + coef[5] * np.sin(2 * w))
+    return out
 
 
 def _moving_mean(x: FloatArray, length: int) -> FloatArray:
