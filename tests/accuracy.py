@@ -181,6 +181,12 @@ DIP_CASES = [
          seed=42),
     Case("squat", 60, depth_um=150, length_m=0.08, corr_wavelength_m=0.04, corr_ptp_um=60,
          seed=44),
+    # shallower than 2.5× the corrugation's p-p (the detection threshold there): not found
+    # before the sine was nulled below the threshold
+    Case("squat", 60, depth_um=150, length_m=0.05, corr_wavelength_m=0.06, corr_ptp_um=80,
+         seed=46),
+    Case("squat", 80, depth_um=120, length_m=0.05, corr_wavelength_m=0.04, corr_ptp_um=80,
+         seed=47),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]

@@ -105,6 +105,37 @@ def test_squat_inside_corrugation_is_found_at_its_own_depth(wavelength_m, ptp_m,
     assert squat.depth_um == pytest.approx(depth_m * 1e6, rel=0.02)
 
 
+@pytest.mark.parametrize(("wavelength_m", "ptp_m", "depth_m"), [
+    (0.06, 80e-6, 150e-6), (0.04, 120e-6, 150e-6), (0.03, 60e-6, 80e-6), (0.1, 100e-6, 120e-6)])
+def test_squat_shallower_than_the_threshold_in_heavy_corrugation(wavelength_m, ptp_m, depth_m):
+    """In corrugation the detection threshold (2.5 × the local equivalent p-p) is 2.5 × the
+    corrugation's p-p: these squats lie below it. One that stands out 1.5× from the
+    troughs around it is measured with the sine nulled and kept if it passes the same
+    rule on what the fit leaves."""
+    n = 100_000
+    h = _background(n, 8) + sy.corrugation_patch(n, DX, 20.0, 80.0, wavelength_m, ptp_m)
+    h += sy.cosine_dip(n, DX, 50.0, 0.05, depth_m)
+    res = analyse(Profile.from_height(h))
+    (squat,) = [f for f in res.findings if f.kind != "corrugation"]
+    assert squat.kind == "squat"
+    assert squat.chainage_m == pytest.approx(50.0, abs=0.01)
+    assert squat.depth_um == pytest.approx(depth_m * 1e6, rel=0.03)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_corrugation_alone_gives_no_dips(seed):
+    """Corrugation of 25–200 mm and 40–120 µm p-p, growing by half along its 60 m, on
+    rough rail: no trough is taken for a squat or weld."""
+    n = 100_000
+    x = np.arange(n) * DX
+    grow = 1.0 + 0.5 * np.clip((x - 20.0) / 60.0, 0.0, 1.0)
+    for lam in (0.025, 0.04, 0.06, 0.1, 0.2):
+        for ptp in (40e-6, 80e-6, 120e-6):
+            h = _background(n, seed) + grow * sy.corrugation_patch(n, DX, 20.0, 80.0, lam, ptp)
+            kinds = {f.kind for f in analyse(Profile.from_height(h)).findings}
+            assert kinds == {"corrugation"}, (lam, ptp)
+
+
 def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
     from corrmeas.analysis.findings import _sine_nulled
 
@@ -112,9 +143,11 @@ def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
     v = np.ones(n, dtype=bool)
     x = np.arange(n) * DX
     sine = 30e-6 * np.sin(2 * np.pi * x / 0.037 + 0.4)
-    out = _sine_nulled(sine, v, a, b, 33, DX)  # the period from the 4 % grid, 11 % off
-    assert out is not None
+    fit = _sine_nulled(sine, v, a, b, 33, DX)  # the period from the 4 % grid, 11 % off
+    assert fit is not None
+    out, left = fit
     assert np.abs(out[a - 500 : b + 500]).max() < 0.01 * 30e-6  # the phase carried across
+    assert left < 0.01 * 30e-6
     rough = sy.roughness(n, DX, 20e-6, np.random.default_rng(3), exponent=-2.0, longest_m=3.0)
     assert _sine_nulled(rough, v, a, b, 33, DX) is None
     v[b + 10] = False

@@ -1012,12 +1012,12 @@ def detect_dips(
     found = _run_maxima(D, where, n)
     if found is None:
         return []
-    dmax, pos = found
-    keep = (dmax >= settings.dip_min_depth_m) & (pos >= core[0]) & (pos < core[1])
+    all_dmax, all_pos = found
+    keep = (all_dmax >= settings.dip_min_depth_m) & (all_pos >= core[0]) & (all_pos < core[1])
     if not keep.any():
         return []
-    pos = pos[keep]
-    dmax = dmax[keep]
+    pos = all_pos[keep]
+    dmax = all_dmax[keep]
     # local reference: median over the span of the moving RMS (output grid every 0.1 m);
     # computed only on the grid points the found dips' spans need
     n_win = _odd(settings.dip_reference_window_m / dx_m)
@@ -1049,18 +1049,34 @@ def detect_dips(
     thr = np.maximum(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * ref)
     out: list[DipCandidate] = []
     max_half = round(0.5 * settings.dip_max_length_m / dx_m)
+    near = round(_STANDOUT_NEAR_M / dx_m)
     for p, dm, r, t in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(), strict=True):
-        if not math.isfinite(r) or dm < t:
+        if not math.isfinite(r):
+            continue
+        # below the threshold: in corrugation (whose troughs raise the reference) a dip
+        # that stands out from the troughs around it is examined with the sine nulled
+        below = dm < t
+        if below and not dm >= _STANDOUT * _neighbour_median(all_dmax, all_pos, p, near):
             continue
         cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
         if cand is None:
             continue
         a, b, q, depth = cand
-        if depth < t or (b - a) * dx_m > settings.dip_max_length_m:
+        if (b - a) * dx_m > settings.dip_max_length_m:
             continue
+        below = below or depth < t
         # the rise at the corrugation's period, where it reads zero (else at 20 mm)
         period = _corrugation_period(height_m, valid, a, b, dx_m)
-        if period:
+        if below:
+            fit = _sine_nulled(height_m, valid, a, b, period, dx_m) if period else None
+            if fit is None:
+                continue
+            nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
+            if nulled is None or nulled[3] < max(settings.dip_min_depth_m,
+                                                  settings.dip_relative_factor * SQRT8 * fit[1]):
+                continue
+            a, b, q, depth = nulled
+        elif period:
             lo = max(p - max_half - period, 0)
             hi = min(p + max_half + period + 1, n)
             # a weld-length dip many periods long: its depth with the corrugation nulled
@@ -1076,9 +1092,9 @@ def detect_dips(
             else:
                 # a shorter one (a squat, a short weld): the moving mean would take it too;
                 # the sine fitted to the rail beside it is taken away instead
-                hn = _sine_nulled(height_m, valid, a, b, period, dx_m)
-                if hn is not None:
-                    nulled = _straight_edge(hn, valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
+                if fit is not None:
+                    nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
                     if nulled is None or nulled[3] < settings.dip_min_depth_m:
                         continue  # a trough of the corrugation, not a dip
                     a, b, q, depth = nulled
@@ -1142,13 +1158,25 @@ def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float
     return next(s for s, x in zip(scales, lv.tolist(), strict=True) if x <= 1.5 * best)
 
 
+#: A closing maximum below the detection threshold is examined (in corrugation, with the
+#: sine nulled) if it is this many times the median of the others within _STANDOUT_NEAR_M.
+_STANDOUT = 1.5
+_STANDOUT_NEAR_M = 0.5
 _SINE_SEARCH_REL = 0.15  # the period is refined within ±15 % of the scale found
 _SINE_FIT_MIN = 0.8  # least share of the rail's variance beside the dip the sine explains
 
 
+def _neighbour_median(dmax: FloatArray, pos: IntArray, p: int, near: int) -> float:
+    """Median depth of the other closing maxima within ``near`` samples of ``p`` (0: none)."""
+    lo, hi = np.searchsorted(pos, [p - near, p + near + 1])
+    others = dmax[lo:hi][pos[lo:hi] != p]
+    return float(np.median(others)) if others.size else 0.0
+
+
 def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
-                 dx_m: float) -> FloatArray | None:
-    """``h`` less the corrugation fitted on the rail beside the dip ``[a, b]``, or None.
+                 dx_m: float) -> tuple[FloatArray, float] | None:
+    """``h`` less the corrugation fitted on the rail beside the dip ``[a, b]``, and the
+    RMS of what the fit leaves there; None if there is no steady sine to take away.
 
     On ``_NULL_BESIDE_M`` either side of the shoulders (the dip itself left out), a sine
     of period P and its second harmonic, over a straight line, are fitted by least squares
@@ -1188,7 +1216,7 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     w = 2.0 * np.pi * x / P
     out[a - m : b + m + 1] -= (coef[2] * np.cos(w) + coef[3] * np.sin(w)
                                + coef[4] * np.cos(2 * w) + coef[5] * np.sin(2 * w))
-    return out
+    return out, math.sqrt(res)
 
 
 def _moving_mean(x: FloatArray, length: int) -> FloatArray:
