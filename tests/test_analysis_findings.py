@@ -136,6 +136,22 @@ def test_corrugation_alone_gives_no_dips(seed):
             assert kinds == {"corrugation"}, (lam, ptp)
 
 
+def test_a_dip_stands_out_of_steady_troughs_only():
+    from corrmeas.analysis.findings import _stands_out_of_troughs
+
+    near = 500
+    pos = np.arange(0, 3000, 60)  # troughs every 60 mm
+    d = np.full(pos.size, 80e-6)
+    d[25] = 130e-6  # 1.6× the troughs
+    got = _stands_out_of_troughs(d, pos, d, pos, near)
+    assert np.flatnonzero(got).tolist() == [25]
+    rng = np.random.default_rng(1)
+    rand = np.cumsum(rng.exponential(60.0, pos.size)).astype(np.intp)  # random spacing
+    assert not _stands_out_of_troughs(d, rand, d, rand, near)[25]
+    for k in (1, 2, 3):  # too few maxima (and the last one without a gap pair): never
+        assert not _stands_out_of_troughs(d[:k], pos[:k], d[:k], pos[:k], near).any()
+
+
 def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
     from corrmeas.analysis.findings import _sine_nulled
 

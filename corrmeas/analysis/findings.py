@@ -1049,14 +1049,16 @@ def detect_dips(
     thr = np.maximum(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * ref)
     out: list[DipCandidate] = []
     max_half = round(0.5 * settings.dip_max_length_m / dx_m)
-    near = round(_STANDOUT_NEAR_M / dx_m)
-    for p, dm, r, t in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(), strict=True):
+    # below the threshold: in corrugation (whose troughs raise the reference) a dip that
+    # stands out from the troughs around it is examined with the sine nulled
+    examine = _stands_out_of_troughs(all_dmax, all_pos, dmax, pos,
+                                     round(_STANDOUT_NEAR_M / dx_m)).tolist()
+    for p, dm, r, t, ex in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
+                               examine, strict=True):
         if not math.isfinite(r):
             continue
-        # below the threshold: in corrugation (whose troughs raise the reference) a dip
-        # that stands out from the troughs around it is examined with the sine nulled
         below = dm < t
-        if below and not dm >= _STANDOUT * _neighbour_median(all_dmax, all_pos, p, near):
+        if below and not ex:
             continue
         cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
         if cand is None:
@@ -1162,15 +1164,37 @@ def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float
 #: sine nulled) if it is this many times the median of the others within _STANDOUT_NEAR_M.
 _STANDOUT = 1.5
 _STANDOUT_NEAR_M = 0.5
+_TROUGHS_MIN = 6
 _SINE_SEARCH_REL = 0.15  # the period is refined within ±15 % of the scale found
 _SINE_FIT_MIN = 0.8  # least share of the rail's variance beside the dip the sine explains
 
 
-def _neighbour_median(dmax: FloatArray, pos: IntArray, p: int, near: int) -> float:
-    """Median depth of the other closing maxima within ``near`` samples of ``p`` (0: none)."""
-    lo, hi = np.searchsorted(pos, [p - near, p + near + 1])
-    others = dmax[lo:hi][pos[lo:hi] != p]
-    return float(np.median(others)) if others.size else 0.0
+def _stands_out_of_troughs(all_dmax: FloatArray, all_pos: IntArray, dmax: FloatArray,
+                           pos: IntArray, near: int) -> BoolArray:
+    """For each closing maximum ``(pos, dmax)``: whether the others within ``near``
+    samples (at least ``_TROUGHS_MIN - 1``) fall at a steady spacing, as the troughs of a
+    corrugation do (≥ 60 % of the pairs of consecutive gaps within a ratio of 1.5, where
+    random gaps give ~20 %; the dip itself spoils two or three), and it is ``_STANDOUT`` ×
+    their mean depth.
+
+    ``all_pos`` (sorted) and ``all_dmax``: every maximum; vectorised (on rough rail
+    thousands of maxima per kilometre lie below the threshold).
+    """
+    lo = np.searchsorted(all_pos, pos - near)
+    hi = np.searchsorted(all_pos, pos + near, side="right")
+    cnt = hi - lo
+    csum = np.concatenate(([0.0], np.cumsum(all_dmax)))
+    others = (csum[hi] - csum[lo] - dmax) / np.maximum(cnt - 1, 1)
+    gaps = np.diff(all_pos).astype(np.float64)
+    if gaps.size < 2:
+        return np.zeros(pos.size, dtype=bool)
+    ratio = gaps[1:] / gaps[:-1]
+    steady = np.concatenate(([0], np.cumsum((ratio >= 2.0 / 3.0) & (ratio <= 1.5))))
+    pairs = np.maximum(cnt - 2, 0)  # pairs (i, i+1, i+2) inside [lo, hi): i = lo … hi − 3
+    last = steady.size - 1  # (lo may be the last maximum: then no pair, frac 0)
+    frac = (steady[np.minimum(lo + pairs, last)] - steady[np.minimum(lo, last)]) / np.maximum(
+        pairs, 1)
+    return np.asarray((cnt >= _TROUGHS_MIN) & (dmax >= _STANDOUT * others) & (frac >= 0.6))
 
 
 def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
