@@ -137,7 +137,7 @@ def test_corrugation_alone_gives_no_dips(seed):
 
 
 def test_a_dip_stands_out_of_steady_troughs_only():
-    from corrmeas.analysis.findings import _stands_out_of_troughs
+    from corrmeas.analysis.dips import _stands_out_of_troughs
 
     near = 500
     pos = np.arange(0, 3000, 60)  # troughs every 60 mm
@@ -153,7 +153,7 @@ def test_a_dip_stands_out_of_steady_troughs_only():
 
 
 def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
-    from corrmeas.analysis.findings import _sine_nulled
+    from corrmeas.analysis.dips import _sine_nulled
 
     n, a, b = 4000, 1960, 2040
     v = np.ones(n, dtype=bool)
@@ -193,7 +193,7 @@ def test_weld_and_joint_inside_corrugation(wavelength_m, ptp_m):
 
 
 def test_corrugation_period_beside_a_dip():
-    from corrmeas.analysis.findings import _corrugation_period
+    from corrmeas.analysis.dips import _corrugation_period
 
     n, a, b = 4000, 1500, 2500
     v = np.ones(n, dtype=bool)
@@ -232,7 +232,7 @@ def test_depth_under_closing_is_exact_where_it_matters():
     """The dip detector's closing (exact near dips, an upper bound elsewhere)."""
     from scipy import ndimage
 
-    from corrmeas.analysis.findings import _depth_under_closing
+    from corrmeas.analysis.dips import _depth_under_closing
 
     n = 60_000
     h = _background(n, 11) + sy.cosine_dip(n, DX, 20.0, 0.6, 0.3e-3)

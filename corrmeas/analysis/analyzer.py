@@ -54,10 +54,17 @@ from corrmeas.analysis.bands import (
     narrow_kernel,
     quantise_wavelength,
 )
+from corrmeas.analysis.dips import (
+    DipCandidate,
+    detect_dips,
+    dip_findings,
+    dip_margin,
+    merge_dips,
+    periodic_dips,
+)
 from corrmeas.analysis.errors import AnalysisInputError
 from corrmeas.analysis.findings import (
     CorrugationCandidate,
-    DipCandidate,
     Envelope,
     Finding,
     SpectralPeak,
@@ -65,11 +72,6 @@ from corrmeas.analysis.findings import (
     WheelEvidence,
     attribute_wheel_harmonics,
     classify_corrugation,
-    detect_dips,
-    dip_findings,
-    dip_margin,
-    merge_dips,
-    periodic_dips,
     spectral_peaks,
     spectral_peaks_rows,
     wheel_findings,

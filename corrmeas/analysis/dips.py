@@ -1,0 +1,652 @@
+"""Isolated dips: welds, joints and squats (detection, straight-edge measurement, kind).
+
+A morphological closing with a 2 m flat element bridges every dip shorter than 2 m;
+where the closing lies above the profile by more than ``dip_min_depth_m`` and by more
+than ``dip_relative_factor`` × the local equivalent p-p (2√2 × median moving RMS over
+10 m) there is a dip. It is measured straight-edge style (the bitangent across it: the
+shoulders, the depth below it, the length between the shoulders) and is a squat if
+shorter than ``squat_max_length_m``, else a weld, or a joint if the rail ends meeting
+at its bottom differ in height. Inside corrugation the corrugation is nulled first
+(its period's moving mean, or the sine fitted beside the dip), and a dip below the
+threshold that stands out of the corrugation's troughs is examined with it nulled.
+The rules and their measured accuracy: ``docs/analysis.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from corrmeas.analysis.bands import support_ok, window_sum
+from corrmeas.analysis.findings import _M_TO_UM, SQRT8, Finding, Kind, severity_of
+from corrmeas.analysis.profile import Grid
+from corrmeas.analysis.settings import AnalysisSettings
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.intp]
+
+
+@dataclass(frozen=True, slots=True)
+class DipCandidate:
+    """A measured local dip.
+
+    Attributes
+    ----------
+    index : int
+        Run sample of the deepest point below the straight edge.
+    depth_m : float
+        Greatest deviation below the straight edge, m.
+    shoulder_a, shoulder_b : int
+        Run samples where the straight edge rests, a < b.
+    reference_rms_m : float
+        Local RMS the depth was compared with, m.
+    speed_ms : float or None
+    rise_m : float
+        Sharpest rise or fall over 20 mm within 0.1 × the length (at least 40 mm) of
+        the deepest point, less the mean change of the 20 mm either side (so the smooth
+        slope of the dip cancels), m: the step between the rail ends of a joint; NaN if
+        not measurable. In corrugation over the corrugation's period instead of 20 mm
+        (:func:`_corrugation_period`), and then the depth of a dip ≥ 6 periods long is
+        measured with the corrugation nulled.
+    """
+
+    index: int
+    depth_m: float
+    shoulder_a: int
+    shoulder_b: int
+    reference_rms_m: float
+    speed_ms: float | None = None
+    rise_m: float = math.nan
+
+    def length_m(self, dx_m: float) -> float:
+        """Distance between the shoulders, m."""
+        return (self.shoulder_b - self.shoulder_a) * dx_m
+
+
+def dip_margin(settings: AnalysisSettings, dx_m: float) -> int:
+    """Samples of context :func:`detect_dips` needs either side of its core."""
+    n_close = round(settings.dip_closing_m / dx_m)
+    ref = round((0.5 * settings.dip_reference_span_m + settings.dip_reference_window_m) / dx_m)
+    return int(max(2 * n_close + 2, ref + 2))
+
+
+def _odd(n: float) -> int:
+    return round(n) // 2 * 2 + 1
+
+
+def _support_everywhere(valid: BoolArray, reach: int) -> BoolArray:
+    """``support_ok(valid, arange(n), reach, reach)``: no unusable sample within ±reach."""
+    n = valid.size
+    out = np.zeros(n, dtype=bool)
+    if n < 2 * reach + 1:
+        return out
+    if valid.all():
+        out[reach : n - reach] = True
+        return out
+    bad = np.concatenate(([0], np.cumsum(~valid, dtype=np.int64)))
+    out[reach : n - reach] = bad[2 * reach + 1 :] - bad[: n - 2 * reach] == 0
+    return out
+
+
+def _run_maxima(D: FloatArray, where: IntArray, n: int) -> tuple[FloatArray, IntArray] | None:
+    """Maximum of ``D`` over each run of consecutive indices in ``where`` and its position.
+
+    What ``ndimage.maximum``/``maximum_position`` give for the labels of the mask that
+    is True at ``where`` (sorted; 1-D: a label is a run), without sorting the whole
+    array; if a run's maximum is not unique ``ndimage`` decides, as before. None if
+    ``where`` is empty.
+    """
+    if where.size == 0:
+        return None
+    new_run = np.concatenate(([True], np.diff(where) != 1))
+    first = np.flatnonzero(new_run)
+    vals = D[where]
+    dmax = np.maximum.reduceat(vals, first)
+    run = np.cumsum(new_run) - 1
+    at_max = vals == dmax[run]
+    if np.bincount(run[at_max], minlength=first.size).max() != 1:
+        mask = np.zeros(n, dtype=bool)
+        mask[where] = True
+        labels, n_lab = ndimage.label(mask)
+        lab_idx = np.arange(1, n_lab + 1)
+        dmax = np.asarray(ndimage.maximum(D, labels, lab_idx), dtype=np.float64)
+        pos = [p[0] for p in ndimage.maximum_position(D, labels, lab_idx)]
+        return dmax, np.array(pos, dtype=np.intp)
+    return np.asarray(dmax, dtype=np.float64), np.asarray(where[at_max], dtype=np.intp)
+
+
+def _sliding_extreme(x: FloatArray, size: int, op: np.ufunc) -> FloatArray:
+    """``op`` (maximum or minimum) over ``x[i : i + size]`` for each full window.
+
+    By doubling (windows of 1, 2, 4, … samples, then two overlapping ones) in two
+    reused buffers: exact, and faster than ``ndimage`` for the 2 m element.
+    """
+    length = x.size
+    a = np.array(x, dtype=np.float64)
+    b = np.empty(length)
+    cur, nxt = a, b
+    m = length
+    span = 1
+    while 2 * span <= size:
+        op(cur[: m - span], cur[span:m], out=nxt[: m - span])
+        m -= span
+        span *= 2
+        cur, nxt = nxt, cur
+    rest = size - span
+    if rest:
+        op(cur[: m - rest], cur[rest:m], out=nxt[: m - rest])
+        m -= rest
+        cur = nxt
+    return cur[:m]
+
+
+def _pad_nearest(x: FloatArray, r: int) -> FloatArray:
+    out = np.empty(x.size + 2 * r)
+    out[:r] = x[0]
+    out[r : r + x.size] = x
+    out[r + x.size :] = x[-1]
+    return out
+
+
+def _depth_under_closing(h: FloatArray, size: int, threshold: float) -> FloatArray:
+    """``grey_closing(h) − h`` (flat element of ``size`` samples, edges "nearest") where it
+    matters.
+
+    Exact wherever it can reach ``threshold``; elsewhere an upper bound below the
+    threshold. So every comparison of the result with a level ≥ ``threshold`` (the dip
+    detector makes no other) comes out as with the exact depth, while the closing is
+    computed only around what may be a dip:
+
+    * a bound per tile of samples: the closing never exceeds the dilation, and the
+      dilation over a tile never exceeds the maximum of the tiles its windows touch;
+    * where that bound reaches the threshold, the exact dilation and erosion of those
+      stretches (by doubling, exact) — or of everything when that is most of it.
+    """
+    n = h.size
+    if size % 2 != 1 or n == 0 or not np.isfinite(h).all():
+        return np.asarray(ndimage.grey_closing(h, size=size, mode="nearest") - h)
+    r = size // 2
+    T = _DIP_TILE
+    starts = np.arange(0, n, T)
+    t_max = np.maximum.reduceat(h, starts)
+    t_min = np.minimum.reduceat(h, starts)
+    k = -(-r // T) + 1  # tiles either side that a window of a tile's samples can touch
+    padded = np.concatenate((np.full(k, t_max[0]), t_max, np.full(k, t_max[-1])))
+    upper = _sliding_extreme(padded, 2 * k + 1, np.maximum)  # ≥ the dilation in the tile
+    maybe = upper - t_min >= threshold
+    D = np.repeat(upper, T)[:n] - h  # ≥ the depth; < threshold outside `maybe` tiles
+    if not maybe.any():
+        return D
+    # stretches of `maybe` tiles; those closer than two elements share one computation
+    edges = np.diff(np.concatenate(([0], maybe.view(np.int8), [0])))
+    run_a = np.flatnonzero(edges == 1) * T
+    run_b = np.minimum(np.flatnonzero(edges == -1) * T, n)
+    first = np.concatenate(([True], run_a[1:] - run_b[:-1] > 2 * size))
+    last = np.concatenate((first[1:], [True]))
+    stretches = list(zip(run_a[first].tolist(), run_b[last].tolist(), strict=True))
+    hp = _pad_nearest(h, r)  # dilation of sample j: max(hp[j : j + size])
+    if sum(b - a for a, b in stretches) > n // 2:
+        dil = _sliding_extreme(hp, size, np.maximum)
+        closing = _sliding_extreme(_pad_nearest(dil, r), size, np.minimum)
+        return np.asarray(closing - h)
+    dil_0 = float(np.max(hp[:size]))  # the dilation at the ends: the erosion's padding
+    dil_n = float(np.max(hp[n - 1 : n - 1 + size]))
+    for a, b in stretches:
+        j0, j1 = max(a - r, 0), min(b + r, n)  # the dilation needed for closing[a:b]
+        dil = _sliding_extreme(hp[j0 : j1 + size - 1], size, np.maximum)
+        ext = np.concatenate((np.full(j0 - (a - r), dil_0), dil, np.full(b + r - j1, dil_n)))
+        D[a:b] = _sliding_extreme(ext, size, np.minimum) - h[a:b]
+    return D
+
+
+_DIP_TILE = 512
+"""Tile length (samples) of the dip detector's bound on the depth."""
+
+
+def _nanmedian(x: FloatArray) -> float:
+    """``np.nanmedian`` of a short 1-D array (NaN if all NaN), as numpy computes it."""
+    v = np.sort(x[~np.isnan(x)])
+    if v.size == 0:
+        return math.nan
+    h = v.size // 2
+    lo = h if v.size % 2 else h - 1
+    return float((v[lo] + v[h]) / 2.0)
+
+
+def detect_dips(
+    height_m: FloatArray,
+    valid: BoolArray,
+    dx_m: float,
+    core: tuple[int, int],
+    offset: int,
+    settings: AnalysisSettings,
+    speed_ms: FloatArray | None = None,
+) -> list[DipCandidate]:
+    """Find and measure the isolated dips whose deepest point lies in ``core``.
+
+    Parameters
+    ----------
+    height_m, valid : ndarray
+        A segment of the profile with at least :func:`dip_margin` samples of
+        context either side of ``core``.
+    dx_m : float
+    core : (int, int)
+        Segment index range ``[lo, hi)`` owned by this call.
+    offset : int
+        Run sample of segment index 0 (added to the returned indices).
+    settings : AnalysisSettings
+    speed_ms : ndarray, optional
+
+    Returns
+    -------
+    list of DipCandidate
+    """
+    n = height_m.size
+    if not valid.any():  # a gap: nothing to find (and nothing to compute)
+        return []
+    h0 = np.where(valid, height_m, 0.0)
+    n_close = _odd(settings.dip_closing_m / dx_m)
+    half_c = n_close // 2
+    D = _depth_under_closing(h0, n_close, 0.5 * settings.dip_min_depth_m)
+    # where the mask "closing support usable and depth ≥ half the least depth" is True
+    where = np.flatnonzero(D >= 0.5 * settings.dip_min_depth_m)
+    where = where[_support_everywhere(valid, 2 * half_c)[where]]
+    found = _run_maxima(D, where, n)
+    if found is None:
+        return []
+    all_dmax, all_pos = found
+    keep = (all_dmax >= settings.dip_min_depth_m) & (all_pos >= core[0]) & (all_pos < core[1])
+    if not keep.any():
+        return []
+    pos = all_pos[keep]
+    dmax = all_dmax[keep]
+    # local reference: median over the span of the moving RMS (output grid every 0.1 m);
+    # computed only on the grid points the found dips' spans need
+    n_win = _odd(settings.dip_reference_window_m / dx_m)
+    r_step = max(1, round(0.1 / dx_m))
+    n_g = -(-n // r_step)  # grid points g = 0, r_step, 2·r_step, … < n
+    hw = n_win // 2
+    half_span = max(1, round(0.5 * settings.dip_reference_span_m / dx_m / r_step))
+    centre = np.clip(np.round(pos / r_step).astype(np.intp), 0, n_g - 1)
+    need = np.zeros(n_g, dtype=bool)
+    for c in centre.tolist():
+        need[max(c - half_span, 0) : c + half_span + 1] = True
+    rms_g = np.full(n_g, np.nan)
+    # points whose window lies inside the segment (the others are never usable)
+    k_in = np.arange(-(-hw // r_step), (n - 1 - hw) // r_step + 1)
+    need[: max(int(k_in[0]) if k_in.size else n_g, 0)] = False
+    need[int(k_in[-1]) + 1 if k_in.size else 0 :] = False
+    edges = np.diff(np.concatenate(([0], need.view(np.int8), [0])))
+    for k0, k1 in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(),
+                      strict=True):
+        g = np.arange(k0, k1, dtype=np.intp) * r_step
+        first, count = k0 * r_step - hw, k1 - k0
+        m1 = window_sum(h0, first, r_step, count, n_win) / n_win
+        m2 = window_sum(h0 * h0, first, r_step, count, n_win) / n_win
+        g_ok = support_ok(valid, g, hw, hw)
+        rms_g[k0:k1] = np.where(g_ok, np.sqrt(np.maximum(m2 - m1 * m1, 0.0)), np.nan)
+    ref = np.array(
+        [_nanmedian(rms_g[max(c - half_span, 0) : c + half_span + 1]) for c in centre.tolist()]
+    )
+    thr = np.maximum(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * ref)
+    out: list[DipCandidate] = []
+    max_half = round(0.5 * settings.dip_max_length_m / dx_m)
+    # below the threshold: in corrugation (whose troughs raise the reference) a dip that
+    # stands out from the troughs around it is examined with the sine nulled
+    examine = _stands_out_of_troughs(all_dmax, all_pos, dmax, pos,
+                                     round(_STANDOUT_NEAR_M / dx_m)).tolist()
+    for p, dm, r, t, ex in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
+                               examine, strict=True):
+        if not math.isfinite(r):
+            continue
+        below = dm < t
+        if below and not ex:
+            continue
+        cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
+        if cand is None:
+            continue
+        a, b, q, depth = cand
+        if (b - a) * dx_m > settings.dip_max_length_m:
+            continue
+        below = below or depth < t
+        # the rise at the corrugation's period, where it reads zero (else at 20 mm)
+        period = _corrugation_period(height_m, valid, a, b, dx_m)
+        if below:
+            fit = _sine_nulled(height_m, valid, a, b, period, dx_m) if period else None
+            if fit is None:
+                continue
+            nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
+            if nulled is None or nulled[3] < max(settings.dip_min_depth_m,
+                                                  settings.dip_relative_factor * SQRT8 * fit[1]):
+                continue
+            a, b, q, depth = nulled
+        elif period:
+            lo = max(p - max_half - period, 0)
+            hi = min(p + max_half + period + 1, n)
+            # a weld-length dip many periods long: its depth with the corrugation nulled
+            # (its period's moving mean, which takes < 5 % of the dip; on a shorter one it
+            # would take the dip too, and the straight edge's reading is kept)
+            if (b - a) * dx_m >= settings.squat_max_length_m and b - a >= _NULL_PERIODS * period \
+                    and valid[lo:hi].all():
+                hs = height_m.copy()
+                hs[lo:hi] = _moving_mean(height_m[lo:hi], period)
+                nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                if nulled is not None:
+                    a, b, q, depth = nulled
+            else:
+                # a shorter one (a squat, a short weld): the moving mean would take it too;
+                # the sine fitted to the rail beside it is taken away instead
+                fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
+                if fit is not None:
+                    nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                    if nulled is None or nulled[3] < settings.dip_min_depth_m:
+                        continue  # a trough of the corrugation, not a dip
+                    a, b, q, depth = nulled
+        spd = None
+        if speed_ms is not None and math.isfinite(float(speed_ms[q])):
+            spd = float(speed_ms[q])
+        out.append(DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
+                                _rail_end_rise(height_m, valid, a, b, q, dx_m, period or None)))
+    return out
+
+
+#: Scales (m) at which :func:`_corrugation_period` looks for a periodic component beside a
+#: dip: 20–120 mm in 4 % steps (a null within 2 % of the period leaves < 1 % of it).
+_NULL_SCALES_M = tuple(0.02 * 1.04**i for i in range(46))
+_NULL_BESIDE_M = 0.5  # rail either side of the dip's shoulders that is examined
+_NULL_LEVEL_M = 25e-6  # least rise there (at the worst scale) worth nulling
+_NULL_DEPTH = 0.3  # the null must take the rise below this share of the largest
+_NULL_PERIODS = 6  # least dip length, in periods, whose depth is measured nulled
+
+
+def _rise_profile(h: FloatArray, s: int) -> FloatArray:
+    """The change over ``s`` samples from each sample, less the mean change of the ``s``
+    samples before and after (zero for a line and a parabola; a step of height H reads H;
+    a sine of period P reads 4·A·sin³(π·s/P): zero at s = P)."""
+    r = h[s:] - h[:-s]
+    return np.asarray(r[s:-s] - 0.5 * (r[: -2 * s] + r[2 * s :]))
+
+
+def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float) -> int:
+    """The period (samples) of a corrugation on the rail beside the dip ``[a, b]``, 0 if
+    there is none to null.
+
+    On ``_NULL_BESIDE_M`` either side of the shoulders, the rise (as
+    :func:`_rail_end_rise` measures it) is taken at each scale s of ``_NULL_SCALES_M``.
+    A periodic component of period P reads 4·A·sin³(π·s/P): up to its p-p × 2 between
+    the multiples of P, zero at them. So there is one to null if the rise reaches
+    ``_NULL_LEVEL_M`` at some scale and falls below ``_NULL_DEPTH`` of that at an inner
+    local minimum; then the shortest scale within 1.5× of the deepest null is P (or a
+    multiple of it, which nulls it as well). Broadband roughness rises steadily with s
+    and has no such null.
+    """
+    m = round(_NULL_BESIDE_M / dx_m)
+    if a - m < 0 or b + m + 1 > h.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+        return 0
+    beside = (h[a - m : a], h[b + 1 : b + m + 1])
+    scales = [s for s in sorted({max(round(x / dx_m), 1) for x in _NULL_SCALES_M})
+              if 3 * s + 1 < m]
+    if len(scales) < 3:
+        return 0
+    lv = np.array([max(float(np.max(np.abs(_rise_profile(x, s)))) for x in beside)
+                   for s in scales])
+    top = float(lv.max())
+    if top < _NULL_LEVEL_M:
+        return 0
+    inner = [i for i in range(1, lv.size - 1) if lv[i] <= lv[i - 1] and lv[i] <= lv[i + 1]]
+    if not inner:
+        return 0
+    best = float(min(lv[i] for i in inner))
+    if best > _NULL_DEPTH * top:
+        return 0  # no clear period: random roughness, not corrugation
+    return next(s for s, x in zip(scales, lv.tolist(), strict=True) if x <= 1.5 * best)
+
+
+#: A closing maximum below the detection threshold is examined (in corrugation, with the
+#: sine nulled) if it is this many times the median of the others within _STANDOUT_NEAR_M.
+_STANDOUT = 1.5
+_STANDOUT_NEAR_M = 0.5
+_TROUGHS_MIN = 6
+_SINE_SEARCH_REL = 0.15  # the period is refined within ±15 % of the scale found
+_SINE_FIT_MIN = 0.8  # least share of the rail's variance beside the dip the sine explains
+
+
+def _stands_out_of_troughs(all_dmax: FloatArray, all_pos: IntArray, dmax: FloatArray,
+                           pos: IntArray, near: int) -> BoolArray:
+    """For each closing maximum ``(pos, dmax)``: whether the others within ``near``
+    samples (at least ``_TROUGHS_MIN - 1``) fall at a steady spacing, as the troughs of a
+    corrugation do (≥ 60 % of the pairs of consecutive gaps within a ratio of 1.5, where
+    random gaps give ~20 %; the dip itself spoils two or three), and it is ``_STANDOUT`` ×
+    their mean depth.
+
+    ``all_pos`` (sorted) and ``all_dmax``: every maximum; vectorised (on rough rail
+    thousands of maxima per kilometre lie below the threshold).
+    """
+    lo = np.searchsorted(all_pos, pos - near)
+    hi = np.searchsorted(all_pos, pos + near, side="right")
+    cnt = hi - lo
+    csum = np.concatenate(([0.0], np.cumsum(all_dmax)))
+    others = (csum[hi] - csum[lo] - dmax) / np.maximum(cnt - 1, 1)
+    gaps = np.diff(all_pos).astype(np.float64)
+    if gaps.size < 2:
+        return np.zeros(pos.size, dtype=bool)
+    ratio = gaps[1:] / gaps[:-1]
+    steady = np.concatenate(([0], np.cumsum((ratio >= 2.0 / 3.0) & (ratio <= 1.5))))
+    pairs = np.maximum(cnt - 2, 0)  # pairs (i, i+1, i+2) inside [lo, hi): i = lo … hi − 3
+    last = steady.size - 1  # (lo may be the last maximum: then no pair, frac 0)
+    frac = (steady[np.minimum(lo + pairs, last)] - steady[np.minimum(lo, last)]) / np.maximum(
+        pairs, 1)
+    return np.asarray((cnt >= _TROUGHS_MIN) & (dmax >= _STANDOUT * others) & (frac >= 0.6))
+
+
+def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
+                 dx_m: float) -> tuple[FloatArray, float] | None:
+    """``h`` less the corrugation fitted on the rail beside the dip ``[a, b]``, and the
+    RMS of what the fit leaves there; None if there is no steady sine to take away.
+
+    On ``_NULL_BESIDE_M`` either side of the shoulders (the dip itself left out), a sine
+    of period P and its second harmonic, over a straight line, are fitted by least squares
+    for P within ±``_SINE_SEARCH_REL`` of ``period`` (0.5 % steps, then 0.05 % around the
+    best); the periodic part of the best fit is subtracted from ``[a − m, b + m]``. The two
+    sides are fitted together, so the phase is carried across the dip: 0.05 % in P is a
+    hundredth of a period over 20 periods. None if the fit explains less than
+    ``_SINE_FIT_MIN`` of the variance beside the dip (not a steady corrugation there).
+    """
+    m = round(_NULL_BESIDE_M / dx_m)
+    if a - m < 0 or b + m + 1 > h.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+        return None
+    t = np.concatenate((np.arange(a - m, a), np.arange(b + 1, b + m + 1))).astype(np.float64)
+    y = h[t.astype(np.intp)]
+    tc = t - 0.5 * (a + b)
+    base = np.column_stack((np.ones_like(tc), tc / m))
+    var = float(np.var(y - base @ np.linalg.lstsq(base, y, rcond=None)[0]))
+    if var <= 0.0:
+        return None
+
+    def fit(P: float) -> tuple[float, NDArray[np.float64]]:
+        w = 2.0 * np.pi * tc / P
+        A = np.column_stack((base, np.cos(w), np.sin(w), np.cos(2 * w), np.sin(2 * w)))
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        return float(np.mean((y - A @ coef) ** 2)), coef
+
+    def best(grid: NDArray[np.float64]) -> float:
+        return float(grid[int(np.argmin([fit(float(P))[0] for P in grid]))])
+
+    P = best(period * (1.0 + np.arange(-_SINE_SEARCH_REL, _SINE_SEARCH_REL + 1e-9, 0.005)))
+    P = best(P * (1.0 + np.arange(-0.005, 0.005 + 1e-9, 0.0005)))
+    res, coef = fit(P)
+    if res > (1.0 - _SINE_FIT_MIN) * var:
+        return None
+    out = np.array(h, dtype=np.float64)
+    x = np.arange(a - m, b + m + 1, dtype=np.float64) - 0.5 * (a + b)
+    w = 2.0 * np.pi * x / P
+    out[a - m : b + m + 1] -= (coef[2] * np.cos(w) + coef[3] * np.sin(w)
+                               + coef[4] * np.cos(2 * w) + coef[5] * np.sin(2 * w))
+    return out, math.sqrt(res)
+
+
+def _moving_mean(x: FloatArray, length: int) -> FloatArray:
+    """Centred mean over ``length`` samples (ends: the nearest full window's); a sine
+    of period ``length`` (and its harmonics) is removed exactly."""
+    if length <= 1 or x.size < length:
+        return x.copy()
+    c = np.concatenate(([0.0], np.cumsum(x)))
+    m = (c[length:] - c[:-length]) / length  # mean of x[i : i + length]
+    lead = (length - 1) // 2
+    out = np.empty(x.size)
+    out[lead : lead + m.size] = m
+    out[:lead] = m[0]
+    out[lead + m.size :] = m[-1]
+    return out
+
+
+def _straight_edge(
+    h: FloatArray,
+    v: BoolArray,
+    D: FloatArray,
+    p: int,
+    dmax: float,
+    max_half: int,
+    reach: int,
+    dx_m: float,
+) -> tuple[int, int, int, float] | None:
+    n = h.size
+    half = 0.5 * dmax
+    lo = max(p - max_half, 0)
+    below = np.flatnonzero(D[lo:p] < half)
+    left = lo + int(below[-1]) if below.size else lo
+    hi = min(p + max_half + 1, n)
+    below = np.flatnonzero(D[p + 1 : hi] < half)
+    right = p + 1 + int(below[0]) if below.size else hi - 1
+    w = int(min(max(round(1.5 * (right - left)), 3), max_half, reach * 3 // 4))
+    L = np.arange(max(p - w, 0), p, dtype=np.intp)
+    R = np.arange(p + 1, min(p + w + 1, n), dtype=np.intp)
+    if L.size == 0 or R.size == 0 or not (v[L].all() and v[R].all()):
+        return None
+    a = int(L[np.argmax(h[L])])
+    b = int(R[np.argmax(h[R])])
+    for _ in range(50):
+        b_new = int(R[np.argmax((h[R] - h[a]) / (R - a))])
+        a_new = int(L[np.argmax((h[L] - h[b_new]) / (b_new - L))])
+        if a_new == a and b_new == b:
+            break
+        a, b = a_new, b_new
+    t = np.arange(a, b + 1)
+    chord = h[a] + (h[b] - h[a]) * (t - a) / (b - a)
+    dev = chord - h[a : b + 1]
+    j = int(np.argmax(dev))
+    q = a + j
+    depth = float(dev[j])
+    # (no step from the levels beyond the shoulders: see _rail_end_rise)
+    return a, b, q, depth
+
+
+def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float,
+                   s: int | None = None) -> float:
+    """:attr:`DipCandidate.rise_m`: near the deepest point, the largest change over
+    ``s`` samples (default 20 mm) beyond the mean change of the ``s`` either side.
+
+    The rail ends of a joint meet at the bottom of its dip, rarely at one height; a
+    weld's dip is smooth there (its slope is zero at the bottom and varies linearly,
+    so the comparison cancels it). Measured on the profile as it is: a 20 mm change
+    lies far above the geometry filter's high-pass. In corrugation, ``s`` is its
+    period (:func:`_corrugation_period`), at which a sine reads zero and a step still
+    reads its height.
+    """
+    s20 = max(round(0.02 / dx_m), 1)
+    s = s20 if s is None else s
+    w = max(2 * s20, round(0.1 * (b - a)))
+    if s == s20:
+        lo, hi = max(q - w - s, a), min(q + w + s, b) + 1
+    else:  # a longer scale reaches beyond short shoulders: the rail there is needed
+        lo, hi = max(q - w - s, 0), min(q + w + s, h.size - 1) + 1
+    if hi - lo <= 3 * s or not v[lo:hi].all():
+        return math.nan
+    return float(np.max(np.abs(_rise_profile(h[lo:hi], s))))
+
+
+def dip_kind(d: DipCandidate, dx_m: float, settings: AnalysisSettings) -> Kind:
+    """Squat if short, joint if weld-length with a step between the rail ends at its
+    bottom (:attr:`DipCandidate.rise_m`), else weld."""
+    if d.length_m(dx_m) < settings.squat_max_length_m:
+        return "squat"
+    if math.isfinite(d.rise_m) and d.rise_m >= max(
+        settings.joint_min_step_m, settings.joint_step_rel * d.depth_m
+    ):
+        return "joint"
+    return "weld"
+
+
+def merge_dips(dips: Sequence[DipCandidate]) -> list[DipCandidate]:
+    """Sort by position and keep the deepest of dips whose shoulders overlap."""
+    out: list[DipCandidate] = []
+    for d in sorted(dips, key=lambda d: (d.shoulder_a, d.index)):
+        if out and d.shoulder_a < out[-1].shoulder_b:
+            if d.depth_m > out[-1].depth_m:
+                out[-1] = d
+            continue
+        out.append(d)
+    return out
+
+
+def periodic_dips(
+    dips: Sequence[DipCandidate],
+    dx_m: float,
+    circumference_m: float | None,
+    settings: AnalysisSettings,
+) -> BoolArray:
+    """Which dips repeat one or two circumferences apart (the impacts of a wheel flat).
+
+    Returns all False unless at least ``wheel_min_dips`` dips are periodic.
+    """
+    n = len(dips)
+    flags = np.zeros(n, dtype=bool)
+    if circumference_m is None or n < 2:
+        return flags
+    x = np.array([d.index for d in dips], dtype=np.float64) * dx_m
+    for m in (1, 2):
+        tol = settings.wheel_period_tol_rel * m * circumference_m
+        target = x + m * circumference_m
+        j = np.searchsorted(x, target - tol)
+        hit = (j < n) & (np.abs(x[np.minimum(j, n - 1)] - target) <= tol)
+        flags |= hit
+        flags[j[hit]] = True
+    if flags.sum() < settings.wheel_min_dips:
+        flags[:] = False
+    return flags
+
+
+def dip_findings(
+    dips: Sequence[DipCandidate], grid: Grid, settings: AnalysisSettings
+) -> list[Finding]:
+    """Findings of kind squat, weld or joint."""
+    out: list[Finding] = []
+    for d in dips:
+        kind = dip_kind(d, grid.dx_m, settings)
+        ca, cb = grid.chainage(d.shoulder_a), grid.chainage(d.shoulder_b)
+        out.append(
+            Finding(
+                rail=grid.rail,
+                kind=kind,
+                start_m=min(ca, cb),
+                end_m=max(ca, cb),
+                chainage_m=grid.chainage(d.index),
+                dominant_wavelength_m=None,
+                band=None,
+                peak_to_peak_um=None,
+                rms_um=None,
+                depth_um=d.depth_m * _M_TO_UM,
+                length_m=d.length_m(grid.dx_m),
+                severity=severity_of(d.depth_m, *settings.dip_severity_m),
+                path_start_m=grid.x(d.shoulder_a),
+                path_end_m=grid.x(d.shoulder_b),
+                speed_ms=d.speed_ms,
+            )
+        )
+    return out
