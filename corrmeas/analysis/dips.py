@@ -330,8 +330,7 @@ def detect_dips(
             lo = max(p - max_half - period, 0)
             hi = min(p + max_half + period + 1, n)
             # a weld-length dip many periods long: its depth with the corrugation nulled
-            # (its period's moving mean, which takes < 5 % of the dip; on a shorter one it
-            # would take the dip too, and the straight edge's reading is kept)
+            # by its period's moving mean (which takes < 5 % of the dip)
             if (b - a) * dx_m >= settings.squat_max_length_m and b - a >= _NULL_PERIODS * period \
                     and valid[lo:hi].all():
                 hs = height_m.copy()
