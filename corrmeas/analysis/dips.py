@@ -317,36 +317,34 @@ def detect_dips(
         below = below or depth < t
         # the rise at the corrugation's period, where it reads zero (else at 20 mm)
         period = _corrugation_period(height_m, valid, a, b, dx_m)
-        if below:
-            fit = _sine_nulled(height_m, valid, a, b, period, dx_m) if period else None
-            if fit is None:
-                continue
-            nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
-            if nulled is None or nulled[3] < max(settings.dip_min_depth_m,
-                                                  settings.dip_relative_factor * SQRT8 * fit[1]):
-                continue
-            a, b, q, depth = nulled
-        elif period:
-            lo = max(p - max_half - period, 0)
-            hi = min(p + max_half + period + 1, n)
+        lo = max(p - max_half - period, 0)
+        hi = min(p + max_half + period + 1, n)
+        if period and not below and (b - a) * dx_m >= settings.squat_max_length_m \
+                and b - a >= _NULL_PERIODS * period and valid[lo:hi].all():
             # a weld-length dip many periods long: its depth with the corrugation nulled
             # by its period's moving mean (which takes < 5 % of the dip)
-            if (b - a) * dx_m >= settings.squat_max_length_m and b - a >= _NULL_PERIODS * period \
-                    and valid[lo:hi].all():
-                hs = height_m.copy()
-                hs[lo:hi] = _moving_mean(height_m[lo:hi], period)
-                nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
-                if nulled is not None:
-                    a, b, q, depth = nulled
+            hs = height_m.copy()
+            hs[lo:hi] = _moving_mean(height_m[lo:hi], period)
+            nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
+            if nulled is not None:
+                a, b, q, depth = nulled
+        elif period:
+            # a shorter one (a squat, a short weld; the moving mean would take it too), or
+            # one below the threshold: the sine fitted to the rail beside it is taken away
+            fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
+            if fit is None:
+                if below:
+                    continue
             else:
-                # a shorter one (a squat, a short weld): the moving mean would take it too;
-                # the sine fitted to the rail beside it is taken away instead
-                fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
-                if fit is not None:
-                    nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
-                    if nulled is None or nulled[3] < settings.dip_min_depth_m:
-                        continue  # a trough of the corrugation, not a dip
-                    a, b, q, depth = nulled
+                least = settings.dip_min_depth_m  # below it: a trough of the corrugation
+                if below:  # the threshold's rule, on what the fit leaves beside the dip
+                    least = max(least, settings.dip_relative_factor * SQRT8 * fit[1])
+                nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                if nulled is None or nulled[3] < least:
+                    continue
+                a, b, q, depth = nulled
+        elif below:
+            continue
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
