@@ -162,12 +162,17 @@ class LiveCapture:
             return
         # the frames dropped before go first, marked, in arrival order (joined only now
         # that they are handed on, not at every batch dropped while the queue is full)
-        self.queue.put_nowait(np.concatenate([*self._skipped, frames]) if self._skipped
-                              else frames)
+        kept = self._take_skipped()
+        self.queue.put_nowait(np.concatenate([*kept, frames]) if kept else frames)
         self.stats.frames_queued += frames.size
         self.stats.arrival_s.append(time.monotonic())
+
+    def _take_skipped(self) -> list[np.ndarray]:
+        """The dropped batches kept so far (marked), oldest first; none are kept after."""
+        kept = list(self._skipped)
         self._skipped.clear()
         self._n_skipped = 0
+        return kept
 
     def _skip(self, frames: np.ndarray) -> None:
         """Keep a dropped batch, marked ``NOT_ANALYSED_FLAG``, for the processing side (its
@@ -225,10 +230,9 @@ class LiveCapture:
         except BaseException as err:  # surfaced to the consumer, never lost silently
             self.error = err
         finally:
-            if self._skipped:  # the last dropped batches: waits, as the end of stream does
-                self.queue.put(np.concatenate(self._skipped))
-                self._skipped.clear()
-                self._n_skipped = 0
+            kept = self._take_skipped()
+            if kept:  # the last dropped batches: waits, as the end of stream does
+                self.queue.put(np.concatenate(kept))
             self.queue.put(None)  # end of stream (blocks only if the consumer is gone)
 
     def _reopen(self) -> None:
