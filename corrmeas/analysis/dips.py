@@ -362,6 +362,15 @@ _NULL_DEPTH = 0.3  # the null must take the rise below this share of the largest
 _NULL_PERIODS = 6  # least dip length, in periods, whose depth is measured nulled
 
 
+def _beside(v: BoolArray, a: int, b: int, dx_m: float) -> int:
+    """Samples of rail examined either side of the dip ``[a, b]`` (``_NULL_BESIDE_M``), or
+    0 if they reach beyond the segment or hold an unusable sample."""
+    m = round(_NULL_BESIDE_M / dx_m)
+    if a - m < 0 or b + m + 1 > v.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+        return 0
+    return m
+
+
 def _rise_profile(h: FloatArray, s: int) -> FloatArray:
     """The change over ``s`` samples from each sample, less the mean change of the ``s``
     samples before and after (zero for a line and a parabola; a step of height H reads H;
@@ -383,8 +392,8 @@ def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float
     multiple of it, which nulls it as well). Broadband roughness rises steadily with s
     and has no such null.
     """
-    m = round(_NULL_BESIDE_M / dx_m)
-    if a - m < 0 or b + m + 1 > h.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+    m = _beside(v, a, b, dx_m)
+    if not m:
         return 0
     beside = (h[a - m : a], h[b + 1 : b + m + 1])
     scales = [s for s in sorted({max(round(x / dx_m), 1) for x in _NULL_SCALES_M})
@@ -455,8 +464,8 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     hundredth of a period over 20 periods. None if the fit explains less than
     ``_SINE_FIT_MIN`` of the variance beside the dip (not a steady corrugation there).
     """
-    m = round(_NULL_BESIDE_M / dx_m)
-    if a - m < 0 or b + m + 1 > h.size or not (v[a - m : a].all() and v[b + 1 : b + m + 1].all()):
+    m = _beside(v, a, b, dx_m)
+    if not m:
         return None
     t = np.concatenate((np.arange(a - m, a), np.arange(b + 1, b + m + 1))).astype(np.float64)
     y = h[t.astype(np.intp)]
