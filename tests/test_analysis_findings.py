@@ -109,7 +109,7 @@ def test_squat_inside_corrugation_is_found_at_its_own_depth(wavelength_m, ptp_m,
     (0.06, 80e-6, 150e-6), (0.04, 120e-6, 150e-6), (0.03, 60e-6, 80e-6), (0.1, 100e-6, 120e-6)])
 def test_squat_shallower_than_the_threshold_in_heavy_corrugation(wavelength_m, ptp_m, depth_m):
     """In corrugation the detection threshold (2.5 × the local equivalent p-p) is 2.5 × the
-    corrugation's p-p: these squats lie below it. One that stands out 1.5× from the
+    corrugation's p-p: these squats lie below it. One that stands out 1.2× from the
     troughs around it is measured with the sine nulled and kept if it passes the same
     rule on what the fit leaves."""
     n = 100_000
@@ -120,6 +120,28 @@ def test_squat_shallower_than_the_threshold_in_heavy_corrugation(wavelength_m, p
     assert squat.kind == "squat"
     assert squat.chainage_m == pytest.approx(50.0, abs=0.01)
     assert squat.depth_um == pytest.approx(depth_m * 1e6, rel=0.03)
+
+
+@pytest.mark.parametrize("wavelength_m", [0.04, 0.06, 0.1])
+def test_squat_as_deep_as_the_troughs_at_any_phase_of_the_corrugation(wavelength_m):
+    """A squat 1.25 × the corrugation's p-p deep, 30 or 50 mm long, at six phases of the
+    corrugation. Where it sits on a crest it stands out of the troughs by less than 1.5 ×
+    (4 of these 12 were missed before), and the straight edge laid by the closing of the
+    corrugated profile rested on what the null left of crests far out (0.14 m for a
+    30 mm squat in 100 mm corrugation, one sample from a weld)."""
+    n, ptp = 100_000, 60e-6
+    for k, shift in enumerate(np.linspace(0.0, wavelength_m, 6, endpoint=False)):
+        for length in (0.03, 0.05):
+            h = _background(n, k) + sy.corrugation_patch(n, DX, 20.0, 80.0, wavelength_m, ptp)
+            h += sy.cosine_dip(n, DX, 50.0 + shift, length, 1.25 * ptp)
+            res = analyse(Profile.from_height(h))
+            dips = [f for f in res.findings if f.kind != "corrugation"]
+            where = (shift, length)
+            assert len(dips) == 1, where
+            assert dips[0].kind == "squat", where
+            assert dips[0].chainage_m == pytest.approx(50.0 + shift, abs=0.01), where
+            assert dips[0].depth_um == pytest.approx(1.25 * ptp * 1e6, rel=0.03), where
+            assert length <= dips[0].length_m <= 1.65 * length, where
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -142,7 +164,8 @@ def test_a_dip_stands_out_of_steady_troughs_only():
     near = 500
     pos = np.arange(0, 3000, 60)  # troughs every 60 mm
     d = np.full(pos.size, 80e-6)
-    d[25] = 130e-6  # 1.6× the troughs
+    d[25] = 100e-6  # 1.25× the troughs
+    d[10] = 88e-6  # 1.1×: a trough a little deeper than the others
     got = _stands_out_of_troughs(d, pos, d, pos, near)
     assert np.flatnonzero(got).tolist() == [25]
     rng = np.random.default_rng(1)

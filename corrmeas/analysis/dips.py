@@ -339,7 +339,8 @@ def detect_dips(
                 least = settings.dip_min_depth_m  # below it: a trough of the corrugation
                 if below:  # the threshold's rule, on what the fit leaves beside the dip
                     least = max(least, settings.dip_relative_factor * SQRT8 * fit[1])
-                nulled = _straight_edge(fit[0], valid, D, p, dm, max_half, 2 * half_c, dx_m)
+                nulled = _straight_edge_nulled(fit[0], valid, D, p, dm, max_half, 2 * half_c,
+                                               dx_m)
                 if nulled is None or nulled[3] < least:
                     continue
                 a, b, q, depth = nulled
@@ -416,7 +417,7 @@ def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float
 
 #: A closing maximum below the detection threshold is examined (in corrugation, with the
 #: sine nulled) if it is this many times the median of the others within _STANDOUT_NEAR_M.
-_STANDOUT = 1.5
+_STANDOUT = 1.2
 _STANDOUT_NEAR_M = 0.5
 _TROUGHS_MIN = 6
 _SINE_SEARCH_REL = 0.15  # the period is refined within ±15 % of the scale found
@@ -522,6 +523,13 @@ def _straight_edge(
     reach: int,
     dx_m: float,
 ) -> tuple[int, int, int, float] | None:
+    """The straight edge across the dip at ``p``: shoulders ``a < b``, deepest point ``q``
+    and the depth below the edge; None if the rail it needs holds an unusable sample.
+
+    The shoulders are sought within 1.5 × the dip's width at half ``dmax`` of ``D``
+    (the depth below the closing) either side of ``p``, at most ``max_half`` and
+    ¾ × ``reach``.
+    """
     n = h.size
     half = 0.5 * dmax
     lo = max(p - max_half, 0)
@@ -530,7 +538,14 @@ def _straight_edge(
     hi = min(p + max_half + 1, n)
     below = np.flatnonzero(D[p + 1 : hi] < half)
     right = p + 1 + int(below[0]) if below.size else hi - 1
-    w = int(min(max(round(1.5 * (right - left)), 3), max_half, reach * 3 // 4))
+    return _bitangent(h, v, p, right - left, max_half, reach)
+
+
+def _bitangent(h: FloatArray, v: BoolArray, p: int, width: int, max_half: int,
+               reach: int) -> tuple[int, int, int, float] | None:
+    """:func:`_straight_edge` for a dip ``width`` samples wide at half its depth."""
+    n = h.size
+    w = int(min(max(round(1.5 * width), 3), max_half, reach * 3 // 4))
     L = np.arange(max(p - w, 0), p, dtype=np.intp)
     R = np.arange(p + 1, min(p + w + 1, n), dtype=np.intp)
     if L.size == 0 or R.size == 0 or not (v[L].all() and v[R].all()):
@@ -551,6 +566,34 @@ def _straight_edge(
     depth = float(dev[j])
     # (no step from the levels beyond the shoulders: see _rail_end_rise)
     return a, b, q, depth
+
+
+def _straight_edge_nulled(h: FloatArray, v: BoolArray, D: FloatArray, p: int, dmax: float,
+                          max_half: int, reach: int,
+                          dx_m: float) -> tuple[int, int, int, float] | None:
+    """:func:`_straight_edge` on a profile with the corrugation nulled around ``p``.
+
+    ``D`` (the closing of the profile as it was) makes the dip as wide as the
+    corrugation's troughs beside it, and the shoulders then rest on what the null left
+    of the crests far out. So after a first straight edge the width at half depth is
+    taken again below that edge on the nulled profile, and the edge laid once more
+    within 1.5 × it.
+    """
+    first = _straight_edge(h, v, D, p, dmax, max_half, reach, dx_m)
+    if first is None:
+        return None
+    a, b, q, depth = first
+    n = h.size
+    lo, hi = max(q - max_half, 0), min(q + max_half + 1, n)
+    t = np.arange(lo, hi)
+    dev = h[a] + (h[b] - h[a]) * (t - a) / (b - a) - h[lo:hi]
+    k = q - lo
+    shallow = np.flatnonzero(dev[:k] < 0.5 * depth)
+    left = int(shallow[-1]) if shallow.size else 0
+    shallow = np.flatnonzero(dev[k + 1 :] < 0.5 * depth)
+    right = k + 1 + int(shallow[0]) if shallow.size else hi - lo - 1
+    second = _bitangent(h, v, q, right - left, max_half, reach)
+    return first if second is None else second
 
 
 def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float,
