@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
     r.set_defaults(func=_cmd_run)
 
-    b = sub.add_parser("budget", help="print the CAN bus budget of a scenario (refuses > 80 %)")
+    b = sub.add_parser("budget", help="print the CAN bus budget of a scenario (refuses > 80 %%)")
     b.add_argument("scenario")
     b.set_defaults(func=_cmd_budget)
 

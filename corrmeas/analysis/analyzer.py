@@ -4,7 +4,7 @@ Every computation is done on fixed blocks of the run (``block_m``, counted from
 the run's first sample) with a fixed context either side, never on the chunks as
 given. A block is processed as soon as its block and context have arrived, and
 the samples no block needs any more are dropped, so memory is bounded by the
-block and context length (about 0.13 M samples at the defaults) plus small
+block and context length (about 0.14 M samples at the defaults) plus small
 per-section summaries. The result does not depend on how the run was cut into
 chunks: chunked and one-shot analysis are bit-for-bit identical.
 
