@@ -187,6 +187,12 @@ DIP_CASES = [
          seed=46),
     Case("squat", 80, depth_um=120, length_m=0.05, corr_wavelength_m=0.04, corr_ptp_um=80,
          seed=47),
+    # 1.25× the corrugation's p-p, on its crests (the wavelength sets the phase at the
+    # squat): they stood out of the troughs by less than the 1.5× asked before session 7
+    Case("squat", 40, depth_um=75, length_m=0.05, corr_wavelength_m=0.05996, corr_ptp_um=60,
+         seed=61),
+    Case("squat", 80, depth_um=75, length_m=0.05, corr_wavelength_m=0.059801, corr_ptp_um=60,
+         seed=65),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]
