@@ -483,7 +483,7 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
         return float(np.mean((y - A @ coef) ** 2)), coef
 
     def best(grid: NDArray[np.float64]) -> float:
-        return float(grid[int(np.argmin([fit(float(P))[0] for P in grid]))])
+        return float(grid[int(np.argmin(_sine_residuals(tc, base.T, y, grid)))])
 
     P = best(period * (1.0 + np.arange(-_SINE_SEARCH_REL, _SINE_SEARCH_REL + 1e-9, 0.005)))
     P = best(P * (1.0 + np.arange(-0.005, 0.005 + 1e-9, 0.0005)))
@@ -496,6 +496,32 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     out[a - m : b + m + 1] -= (coef[2] * np.cos(w) + coef[3] * np.sin(w)
                                + coef[4] * np.cos(2 * w) + coef[5] * np.sin(2 * w))
     return out, math.sqrt(res)
+
+
+def _sine_residuals(tc: FloatArray, base: FloatArray, y: FloatArray,
+                    periods: FloatArray) -> FloatArray:
+    """Mean square residual of the least-squares fit of ``base`` (rows) plus a sine of
+    each period and its second harmonic to ``y`` at ``tc``, for all periods at once.
+
+    By the normal equations (the columns are well conditioned: a line over ±1 and unit
+    sines); the search needs only which period fits best, the chosen one is fitted again
+    by ``lstsq``. A third of the time of one ``lstsq`` per period.
+    """
+    nb = base.shape[0]
+    A = np.empty((periods.size, nb + 4, tc.size))
+    A[:, :nb] = base
+    w = (2.0 * np.pi / periods)[:, None] * tc
+    c = np.cos(w, out=A[:, nb])
+    s = np.sin(w, out=A[:, nb + 1])
+    np.multiply(c, c, out=A[:, nb + 2])
+    A[:, nb + 2] *= 2.0
+    A[:, nb + 2] -= 1.0  # cos 2w
+    np.multiply(s, c, out=A[:, nb + 3])
+    A[:, nb + 3] *= 2.0  # sin 2w
+    G = A @ A.transpose(0, 2, 1)
+    b = A @ y
+    coef = np.linalg.solve(G, b[..., None])[..., 0]
+    return np.asarray((float(y @ y) - np.sum(coef * b, axis=1)) / tc.size)
 
 
 def _moving_mean(x: FloatArray, length: int) -> FloatArray:
