@@ -176,6 +176,12 @@ DIP_CASES = [
          seed=33),
     Case("joint", 60, depth_um=400, length_m=0.6, step_um=100, corr_wavelength_m=0.04,
          corr_ptp_um=50, seed=34),
+    # short welds in corrugation: the rise taken at the corrugation's period read their own
+    # curvature as a step (92 and 73 µm) and made them joints before session 7
+    Case("weld", 60, depth_um=300, length_m=0.2, corr_wavelength_m=0.05, corr_ptp_um=60,
+         seed=6),
+    Case("weld", 60, depth_um=200, length_m=0.17, corr_wavelength_m=0.04, corr_ptp_um=50,
+         seed=7),
     # squats in corrugation: the straight edge on the crests read them +25 % and +30 %
     Case("squat", 60, depth_um=200, length_m=0.06, corr_wavelength_m=0.03, corr_ptp_um=50,
          seed=42),

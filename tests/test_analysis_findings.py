@@ -175,6 +175,23 @@ def test_a_dip_stands_out_of_steady_troughs_only():
         assert not _stands_out_of_troughs(d[:k], pos[:k], d[:k], pos[:k], near).any()
 
 
+def test_the_step_between_rail_ends_is_told_from_a_short_smooth_dip():
+    from corrmeas.analysis.dips import _rise_profile, _step_profile
+
+    x = np.arange(2001, dtype=np.float64)
+    for degree in range(5):  # polynomials up to the fourth degree read nothing
+        assert np.abs(_step_profile((x / 1000.0) ** degree, 20)).max() < 1e-12
+    step = np.where(x > 1000, 1.0, 0.0)
+    assert _step_profile(step, 20).max() == pytest.approx(1.0)
+    # a raised cosine 0.14 m long, 1 deep (1 mm grid), over its straight edge's span:
+    # the rise of _rise_profile reads 0.16 of its depth, the step profile 0.03
+    n = 140
+    dip = -0.5 * (1.0 + np.cos(2.0 * np.pi * (x - 1000.0) / n)) * (np.abs(x - 1000.0) < n / 2)
+    part = dip[1000 - n // 2 : 1000 + n // 2 + 1]
+    assert np.abs(_rise_profile(part, 20)).max() > 0.15
+    assert np.abs(_step_profile(part, 20)).max() < 0.04
+
+
 def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
     from corrmeas.analysis.dips import _sine_nulled
 

@@ -315,8 +315,11 @@ def detect_dips(
         if (b - a) * dx_m > settings.dip_max_length_m:
             continue
         below = below or depth < t
-        # the rise at the corrugation's period, where it reads zero (else at 20 mm)
+        # the rise between rail ends: at 20 mm; in corrugation on the rail with the sine
+        # fitted beside the dip taken away, else at the corrugation's period (where the
+        # corrugation reads zero, but a dip a few periods long does not)
         period = _corrugation_period(height_m, valid, a, b, dx_m)
+        rise_on: FloatArray = height_m
         lo = max(p - max_half - period, 0)
         hi = min(p + max_half + period + 1, n)
         if period and not below and (b - a) * dx_m >= settings.squat_max_length_m \
@@ -328,6 +331,9 @@ def detect_dips(
             nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
             if nulled is not None:
                 a, b, q, depth = nulled
+            fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
+            if fit is not None:
+                rise_on, period = fit[0], 0
         elif period:
             # a shorter one (a squat, a short weld; the moving mean would take it too), or
             # one below the threshold: the sine fitted to the rail beside it is taken away
@@ -344,13 +350,14 @@ def detect_dips(
                 if nulled is None or nulled[3] < least:
                     continue
                 a, b, q, depth = nulled
+                rise_on, period = fit[0], 0
         elif below:
             continue
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
         out.append(DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
-                                _rail_end_rise(height_m, valid, a, b, q, dx_m, period or None)))
+                                _rail_end_rise(rise_on, valid, a, b, q, dx_m, period or None)))
     return out
 
 
@@ -378,6 +385,24 @@ def _rise_profile(h: FloatArray, s: int) -> FloatArray:
     a sine of period P reads 4·A·sin³(π·s/P): zero at s = P)."""
     r = h[s:] - h[:-s]
     return np.asarray(r[s:-s] - 0.5 * (r[: -2 * s] + r[2 * s :]))
+
+
+def _step_profile(h: FloatArray, s: int) -> FloatArray:
+    """The change over ``s`` samples from each sample, less what the changes over ``s``
+    at ±s and ±2s predict there (the quadratic through those four): zero for a
+    polynomial up to the fourth degree, a sharp step of height H still reads H.
+
+    Where :func:`_rise_profile` cancels only a parabola, a smooth dip a few times ``s``
+    long reads a rise: a raised cosine of length ℓ and depth d reads 2·d·sin³(π·s/ℓ),
+    0.3 × d at ℓ = 0.1 m and s = 20 mm, which the joint rule took for a step.
+    """
+    r = h[s:] - h[:-s]
+    m = r.size - 4 * s
+    if m <= 0:
+        return np.zeros(0)
+    near = r[s : s + m] + r[3 * s : 3 * s + m]
+    far = r[:m] + r[4 * s : 4 * s + m]
+    return np.asarray(r[2 * s : 2 * s + m] - (4.0 * near - far) / 6.0)
 
 
 def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float) -> int:
@@ -638,12 +663,12 @@ def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: fl
     s = s20 if s is None else s
     w = max(2 * s20, round(0.1 * (b - a)))
     if s == s20:
-        lo, hi = max(q - w - s, a), min(q + w + s, b) + 1
+        lo, hi = max(q - w - 2 * s, a), min(q + w + 2 * s, b) + 1
     else:  # a longer scale reaches beyond short shoulders: the rail there is needed
-        lo, hi = max(q - w - s, 0), min(q + w + s, h.size - 1) + 1
-    if hi - lo <= 3 * s or not v[lo:hi].all():
+        lo, hi = max(q - w - 2 * s, 0), min(q + w + 2 * s, h.size - 1) + 1
+    if hi - lo <= 5 * s or not v[lo:hi].all():
         return math.nan
-    return float(np.max(np.abs(_rise_profile(h[lo:hi], s))))
+    return float(np.max(np.abs(_step_profile(h[lo:hi], s))))
 
 
 def dip_kind(d: DipCandidate, dx_m: float, settings: AnalysisSettings) -> Kind:
