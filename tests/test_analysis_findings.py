@@ -192,6 +192,18 @@ def test_the_step_between_rail_ends_is_told_from_a_short_smooth_dip():
     assert np.abs(_step_profile(part, 20)).max() < 0.04
 
 
+def test_the_sine_search_starts_at_the_periodogram_peak_or_its_harmonic():
+    from corrmeas.analysis.dips import _periodogram_period
+
+    idx = np.concatenate((np.arange(0, 500), np.arange(560, 1060)))  # a dip left out
+    rng = np.random.default_rng(2)
+    y = np.sin(2 * np.pi * idx / 37.3 + 0.7) + 0.2 * rng.standard_normal(idx.size)
+    assert _periodogram_period(idx, y, 0.85 * 33, 1.15 * 33) == pytest.approx(37.3, rel=0.003)
+    # the corrugation's period found twice too long: its second harmonic is the sine
+    y = np.sin(2 * np.pi * idx / 20.0) + 0.2 * rng.standard_normal(idx.size)
+    assert _periodogram_period(idx, y, 0.85 * 41, 1.15 * 41) == pytest.approx(40.0, rel=0.003)
+
+
 def test_sine_nulling_needs_a_steady_sine_beside_the_dip():
     from corrmeas.analysis.dips import _sine_nulled
 

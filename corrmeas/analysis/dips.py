@@ -484,10 +484,12 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
 
     On ``_NULL_BESIDE_M`` either side of the shoulders (the dip itself left out), a sine
     of period P and its second harmonic, over a straight line, are fitted by least squares
-    for P within ±``_SINE_SEARCH_REL`` of ``period`` (0.5 % steps, then 0.05 % around the
-    best); the periodic part of the best fit is subtracted from ``[a − m, b + m]``. The two
+    for P within ±``_SINE_SEARCH_REL`` of ``period`` (0.05 % steps around the best of
+    0.5 % steps); the periodic part of the best fit is subtracted from ``[a − m, b + m]``. The two
     sides are fitted together, so the phase is carried across the dip: 0.05 % in P is a
-    hundredth of a period over 20 periods. None if the fit explains less than
+    hundredth of a period over 20 periods. The search starts where the periodogram of the
+    rail beside the dip peaks within that range (:func:`_periodogram_period`), 0.5 % steps
+    within ±2 % of it. None if the fit explains less than
     ``_SINE_FIT_MIN`` of the variance beside the dip (not a steady corrugation there).
     """
     m = _beside(v, a, b, dx_m)
@@ -497,7 +499,8 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     y = h[t.astype(np.intp)]
     tc = t - 0.5 * (a + b)
     base = np.column_stack((np.ones_like(tc), tc / m))
-    var = float(np.var(y - base @ np.linalg.lstsq(base, y, rcond=None)[0]))
+    detrended = y - base @ np.linalg.lstsq(base, y, rcond=None)[0]
+    var = float(np.var(detrended))
     if var <= 0.0:
         return None
 
@@ -510,7 +513,12 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     def best(grid: NDArray[np.float64]) -> float:
         return float(grid[int(np.argmin(_sine_residuals(tc, base.T, y, grid)))])
 
-    P = best(period * (1.0 + np.arange(-_SINE_SEARCH_REL, _SINE_SEARCH_REL + 1e-9, 0.005)))
+    # where to look: the strongest line of the rail beside the dip within the search
+    # range (its periodogram, zero-padded; for one steady sine the least-squares period
+    # is where the periodogram peaks), then the fit's own residual within ±2 % of it
+    P = _periodogram_period((t - t[0]).astype(np.intp), detrended,
+                            period * (1.0 - _SINE_SEARCH_REL), period * (1.0 + _SINE_SEARCH_REL))
+    P = best(P * (1.0 + np.arange(-0.02, 0.02 + 1e-9, 0.005)))
     P = best(P * (1.0 + np.arange(-0.005, 0.005 + 1e-9, 0.0005)))
     res, coef = fit(P)
     if res > (1.0 - _SINE_FIT_MIN) * var:
@@ -521,6 +529,36 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     out[a - m : b + m + 1] -= (coef[2] * np.cos(w) + coef[3] * np.sin(w)
                                + coef[4] * np.cos(2 * w) + coef[5] * np.sin(2 * w))
     return out, math.sqrt(res)
+
+
+def _periodogram_period(idx: IntArray, y: FloatArray, p_lo: float, p_hi: float) -> float:
+    """The period P (samples) between ``p_lo`` and ``p_hi`` at which the periodogram of
+    ``y`` (at samples ``idx`` ≥ 0, two stretches either side of a dip) peaks at P or at
+    P/2 (the fit's second harmonic: a corrugation period found twice too long is nulled
+    by it), interpolated between its lines; zero-padded to 16 × the span, so lines lie
+    ≤ 1/16 of the resolution apart."""
+    span = int(idx[-1]) + 1
+    nfft = 1 << math.ceil(math.log2(16 * span))
+    x = np.zeros(nfft)
+    x[idx] = y
+    pw = np.abs(np.fft.rfft(x)) ** 2
+    best_k, best_p, harmonic = 0, -1.0, 1
+    for order in (1, 2):
+        k_lo = max(math.floor(order * nfft / p_hi), 1)
+        k_hi = min(math.ceil(order * nfft / p_lo), pw.size - 2)
+        if k_hi < k_lo:
+            continue
+        k = k_lo + int(np.argmax(pw[k_lo : k_hi + 1]))
+        if float(pw[k]) > best_p:
+            best_k, best_p, harmonic = k, float(pw[k]), order
+    k = best_k
+    a, b, c = (math.log(max(float(pw[j]), _TINY_POWER)) for j in (k - 1, k, k + 1))
+    den = a - 2.0 * b + c
+    delta = 0.5 * (a - c) / den if den < 0 else 0.0
+    return harmonic * nfft / (k + max(-0.5, min(0.5, delta)))
+
+
+_TINY_POWER = float(np.finfo(float).tiny)
 
 
 def _sine_residuals(tc: FloatArray, base: FloatArray, y: FloatArray,
