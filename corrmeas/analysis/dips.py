@@ -49,11 +49,11 @@ class DipCandidate:
     speed_ms : float or None
     rise_m : float
         Sharpest rise or fall over 20 mm within 0.1 × the length (at least 40 mm) of
-        the deepest point, less the mean change of the 20 mm either side (so the smooth
-        slope of the dip cancels), m: the step between the rail ends of a joint; NaN if
-        not measurable. In corrugation over the corrugation's period instead of 20 mm
-        (:func:`_corrugation_period`), and then the depth of a dip ≥ 6 periods long is
-        measured with the corrugation nulled.
+        the deepest point, less what the changes over 20 mm beside it predict
+        (:func:`_step_profile`: the smooth shape of the dip cancels), m: the step between
+        the rail ends of a joint; NaN if not measurable. In corrugation on the rail with
+        the sine fitted beside the dip taken away (:func:`_sine_nulled`), or where none
+        fits over the corrugation's period (:func:`_corrugation_period`) instead of 20 mm.
     """
 
     index: int
@@ -409,8 +409,8 @@ def _corrugation_period(h: FloatArray, v: BoolArray, a: int, b: int, dx_m: float
     """The period (samples) of a corrugation on the rail beside the dip ``[a, b]``, 0 if
     there is none to null.
 
-    On ``_NULL_BESIDE_M`` either side of the shoulders, the rise (as
-    :func:`_rail_end_rise` measures it) is taken at each scale s of ``_NULL_SCALES_M``.
+    On ``_NULL_BESIDE_M`` either side of the shoulders, the rise (:func:`_rise_profile`)
+    is taken at each scale s of ``_NULL_SCALES_M``.
     A periodic component of period P reads 4·A·sin³(π·s/P): up to its p-p × 2 between
     the multiples of P, zero at them. So there is one to null if the rise reaches
     ``_NULL_LEVEL_M`` at some scale and falls below ``_NULL_DEPTH`` of that at an inner
@@ -484,12 +484,12 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
 
     On ``_NULL_BESIDE_M`` either side of the shoulders (the dip itself left out), a sine
     of period P and its second harmonic, over a straight line, are fitted by least squares
-    for P within ±``_SINE_SEARCH_REL`` of ``period`` (0.05 % steps around the best of
-    0.5 % steps); the periodic part of the best fit is subtracted from ``[a − m, b + m]``. The two
-    sides are fitted together, so the phase is carried across the dip: 0.05 % in P is a
-    hundredth of a period over 20 periods. The search starts where the periodogram of the
-    rail beside the dip peaks within that range (:func:`_periodogram_period`), 0.5 % steps
-    within ±2 % of it. None if the fit explains less than
+    for P within ±``_SINE_SEARCH_REL`` of ``period``: from where the periodogram of the
+    rail beside the dip peaks in that range (:func:`_periodogram_period`), in 0.5 % steps
+    within ±2 % of it, then 0.05 % steps around the best. The periodic part of the best fit
+    is subtracted from ``[a − m, b + m]``. The two sides are fitted together, so the phase
+    is carried across the dip: 0.05 % in P is a hundredth of a period over 20 periods.
+    None if the fit explains less than
     ``_SINE_FIT_MIN`` of the variance beside the dip (not a steady corrugation there).
     """
     m = _beside(v, a, b, dx_m)
@@ -688,14 +688,16 @@ def _straight_edge_nulled(h: FloatArray, v: BoolArray, D: FloatArray, p: int, dm
 def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: float,
                    s: int | None = None) -> float:
     """:attr:`DipCandidate.rise_m`: near the deepest point, the largest change over
-    ``s`` samples (default 20 mm) beyond the mean change of the ``s`` either side.
+    ``s`` samples (default 20 mm) beyond what the changes over ``s`` beside it predict
+    (:func:`_step_profile`).
 
     The rail ends of a joint meet at the bottom of its dip, rarely at one height; a
-    weld's dip is smooth there (its slope is zero at the bottom and varies linearly,
-    so the comparison cancels it). Measured on the profile as it is: a 20 mm change
-    lies far above the geometry filter's high-pass. In corrugation, ``s`` is its
-    period (:func:`_corrugation_period`), at which a sine reads zero and a step still
-    reads its height.
+    weld's dip is smooth there (the prediction cancels polynomials to the fourth
+    degree). Measured on the profile as it is: a 20 mm change
+    lies far above the geometry filter's high-pass. In corrugation ``h`` has the sine
+    taken away; where none could be fitted ``s`` is the corrugation's period
+    (:func:`_corrugation_period`), at which a sine reads zero and a step still reads its
+    height.
     """
     s20 = max(round(0.02 / dx_m), 1)
     s = s20 if s is None else s
