@@ -199,6 +199,12 @@ DIP_CASES = [
          seed=61),
     Case("squat", 80, depth_um=75, length_m=0.05, corr_wavelength_m=0.059801, corr_ptp_um=60,
          seed=65),
+    # as deep as the corrugation's p-p, on a crest: no closing maximum marks them (found by
+    # notching the corrugation out, session 7)
+    Case("squat", 40, depth_um=60, length_m=0.05, corr_wavelength_m=0.05988, corr_ptp_um=60,
+         seed=63),
+    Case("squat", 80, depth_um=80, length_m=0.05, corr_wavelength_m=0.039911, corr_ptp_um=80,
+         seed=65),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]

@@ -122,26 +122,50 @@ def test_squat_shallower_than_the_threshold_in_heavy_corrugation(wavelength_m, p
     assert squat.depth_um == pytest.approx(depth_m * 1e6, rel=0.03)
 
 
+@pytest.mark.parametrize("ratio", [1.0, 1.25])
 @pytest.mark.parametrize("wavelength_m", [0.04, 0.06, 0.1])
-def test_squat_as_deep_as_the_troughs_at_any_phase_of_the_corrugation(wavelength_m):
-    """A squat 1.25 × the corrugation's p-p deep, 30 or 50 mm long, at six phases of the
-    corrugation. Where it sits on a crest it stands out of the troughs by less than 1.5 ×
-    (4 of these 12 were missed before), and the straight edge laid by the closing of the
+def test_squat_as_deep_as_the_troughs_at_any_phase_of_the_corrugation(wavelength_m, ratio):
+    """A squat 1.0 or 1.25 × the corrugation's p-p deep, 30 or 50 mm long, at six phases
+    of the corrugation. On a crest it stands out of the troughs by less than 1.5 × (4 of
+    these 12 were missed at 1.25 ×), or at 1.0 × not at all: its depth under the closing
+    runs into the next trough's (4 of 12 missed with the 1.2 × stand-out; found by
+    notching the corrugation out). The straight edge laid by the closing of the
     corrugated profile rested on what the null left of crests far out (0.14 m for a
     30 mm squat in 100 mm corrugation, one sample from a weld)."""
     n, ptp = 100_000, 60e-6
     for k, shift in enumerate(np.linspace(0.0, wavelength_m, 6, endpoint=False)):
         for length in (0.03, 0.05):
             h = _background(n, k) + sy.corrugation_patch(n, DX, 20.0, 80.0, wavelength_m, ptp)
-            h += sy.cosine_dip(n, DX, 50.0 + shift, length, 1.25 * ptp)
+            h += sy.cosine_dip(n, DX, 50.0 + shift, length, ratio * ptp)
             res = analyse(Profile.from_height(h))
             dips = [f for f in res.findings if f.kind != "corrugation"]
             where = (shift, length)
             assert len(dips) == 1, where
             assert dips[0].kind == "squat", where
             assert dips[0].chainage_m == pytest.approx(50.0 + shift, abs=0.01), where
-            assert dips[0].depth_um == pytest.approx(1.25 * ptp * 1e6, rel=0.03), where
+            assert dips[0].depth_um == pytest.approx(ratio * ptp * 1e6, rel=0.03), where
             assert length <= dips[0].length_m <= 1.65 * length, where
+
+
+def test_a_dip_hidden_in_the_troughs_is_a_candidate_and_corrugation_alone_is_not():
+    from corrmeas.analysis import dips as dp
+
+    n, lam, ptp = 20_000, 0.06, 80e-6
+    s = AnalysisSettings()
+    v = np.ones(n, dtype=bool)
+    corr = _background(n, 4) + sy.corrugation_patch(n, DX, 0.0, 20.0, lam, ptp)
+    crest = 0.06 * 166.25  # sin(2πx/λ) peaks at a quarter period
+    for h, expect in ((corr, []), (corr + sy.cosine_dip(n, DX, crest, 0.04, ptp),
+                                   [round(crest / DX)])):
+        h0 = np.asarray(h)
+        n_close = dp._odd(s.dip_closing_m / DX)
+        D = dp._depth_under_closing(h0, n_close, 0.5 * s.dip_min_depth_m)
+        where = np.flatnonzero(D >= 0.5 * s.dip_min_depth_m)
+        all_dmax, all_pos = dp._run_maxima(D, where, n)
+        got = dp._hidden_in_corrugation(h0, v, all_pos, all_dmax, (5000, 15000), n_close,
+                                        500, s).tolist()
+        assert len(got) == len(expect)
+        assert all(abs(g - e) <= 5 for g, e in zip(got, expect, strict=True))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -262,10 +262,14 @@ def detect_dips(
         return []
     all_dmax, all_pos = found
     keep = (all_dmax >= settings.dip_min_depth_m) & (all_pos >= core[0]) & (all_pos < core[1])
-    if not keep.any():
+    # in corrugation, dips hidden in a trough's closing (on a crest, as deep as the p-p)
+    hidden = _hidden_in_corrugation(h0, valid, all_pos, all_dmax, core, n_close,
+                                    round(_STANDOUT_NEAR_M / dx_m), settings)
+    if not keep.any() and hidden.size == 0:
         return []
-    pos = all_pos[keep]
-    dmax = all_dmax[keep]
+    pos = np.concatenate((all_pos[keep], hidden))
+    dmax = np.concatenate((all_dmax[keep], D[hidden]))
+    forced = np.concatenate((np.zeros(int(keep.sum()), dtype=bool), np.ones(hidden.size, bool)))
     # local reference: median over the span of the moving RMS (output grid every 0.1 m);
     # computed only on the grid points the found dips' spans need
     n_win = _odd(settings.dip_reference_window_m / dx_m)
@@ -299,13 +303,14 @@ def detect_dips(
     max_half = round(0.5 * settings.dip_max_length_m / dx_m)
     # below the threshold: in corrugation (whose troughs raise the reference) a dip that
     # stands out from the troughs around it is examined with the sine nulled
-    examine = _stands_out_of_troughs(all_dmax, all_pos, dmax, pos,
-                                     round(_STANDOUT_NEAR_M / dx_m)).tolist()
-    for p, dm, r, t, ex in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
-                               examine, strict=True):
+    examine = (_stands_out_of_troughs(all_dmax, all_pos, dmax, pos,
+                                      round(_STANDOUT_NEAR_M / dx_m)) | forced).tolist()
+    hidden_out: list[DipCandidate] = []
+    for p, dm, r, t, ex, hid in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
+                                    examine, forced.tolist(), strict=True):
         if not math.isfinite(r):
             continue
-        below = dm < t
+        below = dm < t or dm < settings.dip_min_depth_m
         if below and not ex:
             continue
         cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
@@ -356,9 +361,12 @@ def detect_dips(
         spd = None
         if speed_ms is not None and math.isfinite(float(speed_ms[q])):
             spd = float(speed_ms[q])
-        out.append(DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
-                                _rail_end_rise(rise_on, valid, a, b, q, dx_m, period or None)))
-    return out
+        (hidden_out if hid else out).append(
+            DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
+                         _rail_end_rise(rise_on, valid, a, b, q, dx_m, period or None)))
+    # a hidden dip only adds to what the closing's maxima found, never replaces it
+    return out + [d for d in hidden_out if not any(
+        d.shoulder_a <= o.shoulder_b and o.shoulder_a <= d.shoulder_b for o in out)]
 
 
 #: Scales (m) at which :func:`_corrugation_period` looks for a periodic component beside a
@@ -475,6 +483,84 @@ def _stands_out_of_troughs(all_dmax: FloatArray, all_pos: IntArray, dmax: FloatA
     frac = (steady[np.minimum(lo + pairs, last)] - steady[np.minimum(lo, last)]) / np.maximum(
         pairs, 1)
     return np.asarray((cnt >= _TROUGHS_MIN) & (dmax >= _STANDOUT * others) & (frac >= 0.6))
+
+
+def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
+                           all_dmax: FloatArray, core: tuple[int, int], n_close: int,
+                           near: int, settings: AnalysisSettings) -> IntArray:
+    """Where a dip may hide in corrugation: positions in ``core`` to examine with the
+    sine nulled although no closing maximum stands out there.
+
+    A dip on a crest as deep as the corrugation's p-p reaches down to the troughs; its
+    depth under the closing runs into the next trough's and no maximum marks it. Along
+    each stretch of closing maxima at a steady spacing P (as
+    :func:`_stands_out_of_troughs` tells troughs), the corrugation (P and its 2nd and
+    3rd harmonics, ±8 %) is notched out of the profile, and the maxima of the depth
+    under the closing of what is left that exceed its own threshold (the usual rule on
+    its RMS) are returned. They are only candidates: the sine-nulled measurement decides.
+    """
+    none = np.zeros(0, dtype=np.intp)
+    if all_pos.size < 3 * _TROUGHS_MIN:
+        return none
+    steady = _steady_troughs(all_pos, near)
+    idx = np.flatnonzero(steady)
+    if idx.size < 2 * _TROUGHS_MIN:
+        return none
+    gaps = np.diff(all_pos)
+    out: list[int] = []
+    # stretches of steady maxima, broken where the spacing jumps (a gap, the patch's end)
+    brk = np.flatnonzero(np.diff(idx) > 2) + 1
+    for run in np.split(idx, brk):
+        if run.size < 2 * _TROUGHS_MIN:
+            continue
+        P = float(np.median(gaps[run[0] : run[-1]]))
+        a = int(all_pos[run[0]]) - round(P)
+        b = int(all_pos[run[-1]]) + round(P) + 1
+        lo, hi = max(a, core[0] - n_close), min(b, core[1] + n_close)
+        if hi - lo < 20 * P or not v[lo:hi].all():
+            continue
+        seg = h[lo:hi]
+        t = np.arange(seg.size, dtype=np.float64)
+        seg = seg - np.polyval(np.polyfit(t, seg, 1), t)
+        nfft = seg.size
+        X = np.fft.rfft(seg)
+        k = np.fft.rfftfreq(nfft)  # cycles per sample
+        for order in (1, 2, 3):
+            f = order / P
+            X[(k > 0.92 * f) & (k < 1.08 * f)] = 0.0
+        r = np.fft.irfft(X, nfft)
+        size = min(n_close, _odd(0.5 * seg.size))
+        Dr = np.asarray(ndimage.grey_closing(r, size=size, mode="nearest") - r)
+        rms = float(np.sqrt(np.mean(r * r)))
+        thr = max(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * rms)
+        cand = np.flatnonzero(Dr >= thr)
+        if cand.size == 0:
+            continue
+        found = _run_maxima(Dr, cand, Dr.size)
+        if found is None:
+            continue
+        for q in (found[1] + lo).tolist():
+            if core[0] <= q < core[1] and a + round(2 * P) <= q < b - round(2 * P):
+                out.append(int(q))
+    return np.asarray(sorted(set(out)), dtype=np.intp)
+
+
+def _steady_troughs(all_pos: IntArray, near: int) -> BoolArray:
+    """For each closing maximum: whether those within ``near`` samples (at least
+    ``_TROUGHS_MIN``) fall at a steady spacing (:func:`_stands_out_of_troughs`)."""
+    lo = np.searchsorted(all_pos, all_pos - near)
+    hi = np.searchsorted(all_pos, all_pos + near, side="right")
+    cnt = hi - lo
+    gaps = np.diff(all_pos).astype(np.float64)
+    if gaps.size < 2:
+        return np.zeros(all_pos.size, dtype=bool)
+    ratio = gaps[1:] / gaps[:-1]
+    steady = np.concatenate(([0], np.cumsum((ratio >= 2.0 / 3.0) & (ratio <= 1.5))))
+    pairs = np.maximum(cnt - 2, 0)
+    last = steady.size - 1
+    frac = (steady[np.minimum(lo + pairs, last)] - steady[np.minimum(lo, last)]) / np.maximum(
+        pairs, 1)
+    return np.asarray((cnt >= _TROUGHS_MIN) & (frac >= 0.6))
 
 
 def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
