@@ -8,7 +8,8 @@ shoulders, the depth below it, the length between the shoulders) and is a squat 
 shorter than ``squat_max_length_m``, else a weld, or a joint if the rail ends meeting
 at its bottom differ in height. Inside corrugation the corrugation is nulled first
 (its period's moving mean, or the sine fitted beside the dip), and a dip below the
-threshold that stands out of the corrugation's troughs is examined with it nulled.
+threshold that stands out of the corrugation's troughs, or hides in them (found with the
+corrugation notched out), is examined with it nulled.
 The rules and their measured accuracy: ``docs/analysis.md``.
 """
 
