@@ -520,18 +520,24 @@ def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
         lo, hi = max(a, core[0] - n_close), min(b, core[1] + n_close)
         if hi - lo < 20 * P or not v[lo:hi].all():
             continue
-        seg = h[lo:hi]
-        t = np.arange(seg.size, dtype=np.float64)
-        seg = seg - np.polyval(np.polyfit(t, seg, 1), t)
-        nfft = seg.size
+        nfft = hi - lo
+        # the straight line through the stretch's ends' means taken away (the FFT's
+        # circular ends), then the corrugation's lines; few temporaries (the stretch can
+        # be a whole block)
+        m = max(nfft // 20, 1)
+        y0, y1 = float(np.mean(h[lo : lo + m])), float(np.mean(h[hi - m : hi]))
+        seg = np.linspace(y0, y1, nfft)
+        np.subtract(h[lo:hi], seg, out=seg)
         X = np.fft.rfft(seg)
-        k = np.fft.rfftfreq(nfft)  # cycles per sample
+        del seg
         for order in (1, 2, 3):
-            f = order / P
-            X[(k > 0.92 * f) & (k < 1.08 * f)] = 0.0
+            f = order / P * nfft  # line of the harmonic
+            X[max(math.floor(0.92 * f) + 1, 1) : math.ceil(1.08 * f)] = 0.0
         r = np.fft.irfft(X, nfft)
-        size = min(n_close, _odd(0.5 * seg.size))
-        Dr = np.asarray(ndimage.grey_closing(r, size=size, mode="nearest") - r)
+        del X
+        size = min(n_close, _odd(0.5 * nfft))
+        Dr = ndimage.grey_closing(r, size=size, mode="nearest")
+        Dr -= r
         rms = float(np.sqrt(np.mean(r * r)))
         thr = max(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * rms)
         cand = np.flatnonzero(Dr >= thr)
