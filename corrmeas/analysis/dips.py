@@ -27,6 +27,7 @@ from corrmeas.analysis.bands import support_ok, window_sum
 from corrmeas.analysis.findings import _M_TO_UM, SQRT8, Finding, Kind, severity_of
 from corrmeas.analysis.profile import Grid
 from corrmeas.analysis.settings import AnalysisSettings
+from corrmeas.analysis.spectrum import _interpolate_line
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -263,9 +264,10 @@ def detect_dips(
         return []
     all_dmax, all_pos = found
     keep = (all_dmax >= settings.dip_min_depth_m) & (all_pos >= core[0]) & (all_pos < core[1])
+    near = round(_STANDOUT_NEAR_M / dx_m)  # the troughs around a maximum
     # in corrugation, dips hidden in a trough's closing (on a crest, as deep as the p-p)
-    hidden = _hidden_in_corrugation(h0, valid, all_pos, all_dmax, core, n_close,
-                                    round(_STANDOUT_NEAR_M / dx_m), settings)
+    hidden = _hidden_in_corrugation(h0, valid, all_pos, all_dmax, core, n_close, near,
+                                    settings)
     if not keep.any() and hidden.size == 0:
         return []
     pos = np.concatenate((all_pos[keep], hidden))
@@ -304,14 +306,13 @@ def detect_dips(
     max_half = round(0.5 * settings.dip_max_length_m / dx_m)
     # below the threshold: in corrugation (whose troughs raise the reference) a dip that
     # stands out from the troughs around it is examined with the sine nulled
-    examine = (_stands_out_of_troughs(all_dmax, all_pos, dmax, pos,
-                                      round(_STANDOUT_NEAR_M / dx_m)) | forced).tolist()
+    examine = (_stands_out_of_troughs(all_dmax, all_pos, dmax, pos, near) | forced).tolist()
     hidden_out: list[DipCandidate] = []
     for p, dm, r, t, ex, hid in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
                                     examine, forced.tolist(), strict=True):
         if not math.isfinite(r):
             continue
-        below = dm < t or dm < settings.dip_min_depth_m
+        below = dm < t  # (t ≥ the least depth: a hidden dip's may lie below it)
         if below and not ex:
             continue
         cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
@@ -469,21 +470,10 @@ def _stands_out_of_troughs(all_dmax: FloatArray, all_pos: IntArray, dmax: FloatA
     ``all_pos`` (sorted) and ``all_dmax``: every maximum; vectorised (on rough rail
     thousands of maxima per kilometre lie below the threshold).
     """
-    lo = np.searchsorted(all_pos, pos - near)
-    hi = np.searchsorted(all_pos, pos + near, side="right")
-    cnt = hi - lo
+    lo, hi, steady = _steady_troughs(all_pos, pos, near)
     csum = np.concatenate(([0.0], np.cumsum(all_dmax)))
-    others = (csum[hi] - csum[lo] - dmax) / np.maximum(cnt - 1, 1)
-    gaps = np.diff(all_pos).astype(np.float64)
-    if gaps.size < 2:
-        return np.zeros(pos.size, dtype=bool)
-    ratio = gaps[1:] / gaps[:-1]
-    steady = np.concatenate(([0], np.cumsum((ratio >= 2.0 / 3.0) & (ratio <= 1.5))))
-    pairs = np.maximum(cnt - 2, 0)  # pairs (i, i+1, i+2) inside [lo, hi): i = lo … hi − 3
-    last = steady.size - 1  # (lo may be the last maximum: then no pair, frac 0)
-    frac = (steady[np.minimum(lo + pairs, last)] - steady[np.minimum(lo, last)]) / np.maximum(
-        pairs, 1)
-    return np.asarray((cnt >= _TROUGHS_MIN) & (dmax >= _STANDOUT * others) & (frac >= 0.6))
+    others = (csum[hi] - csum[lo] - dmax) / np.maximum(hi - lo - 1, 1)
+    return np.asarray(steady & (dmax >= _STANDOUT * others))
 
 
 def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
@@ -494,17 +484,16 @@ def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
 
     A dip on a crest as deep as the corrugation's p-p reaches down to the troughs; its
     depth under the closing runs into the next trough's and no maximum marks it. Along
-    each stretch of closing maxima at a steady spacing P (as
-    :func:`_stands_out_of_troughs` tells troughs), the corrugation (P and its 2nd and
-    3rd harmonics, ±8 %) is notched out of the profile, and the maxima of the depth
+    each stretch of closing maxima at a steady spacing P (:func:`_steady_troughs`), the
+    corrugation (P and its 2nd and 3rd harmonics, ±8 %) is notched out of the profile,
+    and the maxima of the depth
     under the closing of what is left that exceed its own threshold (the usual rule on
     its RMS) are returned. They are only candidates: the sine-nulled measurement decides.
     """
     none = np.zeros(0, dtype=np.intp)
     if all_pos.size < 3 * _TROUGHS_MIN:
         return none
-    steady = _steady_troughs(all_pos, near)
-    idx = np.flatnonzero(steady)
+    idx = np.flatnonzero(_steady_troughs(all_pos, all_pos, near)[2])
     if idx.size < 2 * _TROUGHS_MIN:
         return none
     gaps = np.diff(all_pos)
@@ -540,11 +529,8 @@ def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
         Dr -= r
         rms = float(np.sqrt(np.mean(r * r)))
         thr = max(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * rms)
-        cand = np.flatnonzero(Dr >= thr)
-        if cand.size == 0:
-            continue
-        found = _run_maxima(Dr, cand, Dr.size)
-        if found is None:
+        found = _run_maxima(Dr, np.flatnonzero(Dr >= thr), Dr.size)
+        if found is None:  # nothing reaches it
             continue
         for q in (found[1] + lo).tolist():
             if core[0] <= q < core[1] and a + round(2 * P) <= q < b - round(2 * P):
@@ -552,22 +538,25 @@ def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
     return np.asarray(sorted(set(out)), dtype=np.intp)
 
 
-def _steady_troughs(all_pos: IntArray, near: int) -> BoolArray:
-    """For each closing maximum: whether those within ``near`` samples (at least
-    ``_TROUGHS_MIN``) fall at a steady spacing (:func:`_stands_out_of_troughs`)."""
-    lo = np.searchsorted(all_pos, all_pos - near)
-    hi = np.searchsorted(all_pos, all_pos + near, side="right")
+def _steady_troughs(all_pos: IntArray, pos: IntArray,
+                    near: int) -> tuple[IntArray, IntArray, BoolArray]:
+    """For each position of ``pos``: the range ``[lo, hi)`` of the maxima ``all_pos``
+    (sorted) within ``near`` samples of it, and whether they (at least ``_TROUGHS_MIN``)
+    fall at a steady spacing, as the troughs of a corrugation do: ≥ 60 % of the pairs of
+    consecutive gaps within a ratio of 1.5 (random gaps give ~20 %)."""
+    lo = np.searchsorted(all_pos, pos - near)
+    hi = np.searchsorted(all_pos, pos + near, side="right")
     cnt = hi - lo
     gaps = np.diff(all_pos).astype(np.float64)
     if gaps.size < 2:
-        return np.zeros(all_pos.size, dtype=bool)
+        return lo, hi, np.zeros(pos.size, dtype=bool)
     ratio = gaps[1:] / gaps[:-1]
     steady = np.concatenate(([0], np.cumsum((ratio >= 2.0 / 3.0) & (ratio <= 1.5))))
-    pairs = np.maximum(cnt - 2, 0)
-    last = steady.size - 1
+    pairs = np.maximum(cnt - 2, 0)  # pairs (i, i+1, i+2) inside [lo, hi): i = lo … hi − 3
+    last = steady.size - 1  # (lo may be the last maximum: then no pair, frac 0)
     frac = (steady[np.minimum(lo + pairs, last)] - steady[np.minimum(lo, last)]) / np.maximum(
         pairs, 1)
-    return np.asarray((cnt >= _TROUGHS_MIN) & (frac >= 0.6))
+    return lo, hi, np.asarray((cnt >= _TROUGHS_MIN) & (frac >= 0.6))
 
 
 def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
@@ -644,14 +633,8 @@ def _periodogram_period(idx: IntArray, y: FloatArray, p_lo: float, p_hi: float) 
         k = k_lo + int(np.argmax(pw[k_lo : k_hi + 1]))
         if float(pw[k]) > best_p:
             best_k, best_p, harmonic = k, float(pw[k]), order
-    k = best_k
-    a, b, c = (math.log(max(float(pw[j]), _TINY_POWER)) for j in (k - 1, k, k + 1))
-    den = a - 2.0 * b + c
-    delta = 0.5 * (a - c) / den if den < 0 else 0.0
-    return harmonic * nfft / (k + max(-0.5, min(0.5, delta)))
-
-
-_TINY_POWER = float(np.finfo(float).tiny)
+    # the line interpolated as the section spectra's peaks are (log-parabola, ±½ line)
+    return harmonic * nfft / _interpolate_line(pw, best_k, pw.size, 1.0, float(best_k))
 
 
 def _sine_residuals(tc: FloatArray, base: FloatArray, y: FloatArray,
