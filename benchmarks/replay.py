@@ -175,19 +175,40 @@ def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
     import corrmeas.session as se
     from corrmeas.cli import main as cli_main
 
+    import scipy.fft
+
     spent: dict[str, float] = collections.defaultdict(float)
+    in_fft: dict[str, float] = collections.defaultdict(float)  # transforms, by stage
+    stack: list[str] = []
 
     def timed(owner: object, name: str, key: str) -> None:
         f = getattr(owner, name)
 
         def g(*a: object, **k: object) -> object:
             t = time.perf_counter()
+            stack.append(key)
             try:
                 return f(*a, **k)
             finally:
-                spent[key] += time.perf_counter() - t
+                stack.pop()
+                if not stack or stack[-1] != key:  # not a nested call of the same stage
+                    spent[key] += time.perf_counter() - t
 
         setattr(owner, name, g)
+
+    originals = {name: getattr(scipy.fft, name) for name in ("rfft", "irfft")}
+
+    def transform(name: str) -> None:  # the chain calls scipy.fft.rfft / irfft by name
+        f = originals[name]
+
+        def g(*a: object, **k: object) -> object:
+            t = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                in_fft[stack[-1] if stack else "rest"] += time.perf_counter() - t
+
+        setattr(scipy.fft, name, g)
 
     timed(fr.FrameDecoder, "push", "decoding")
     timed(fir.StreamingFIR, "push", "geometry filter (FIR)")
@@ -196,6 +217,8 @@ def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
     timed(an.Analyzer, "push", "analysis")
     timed(an.Analyzer, "finish", "analysis")
     timed(se.Session, "_sink", "sinks (Rerun, profile)")
+    for name in originals:
+        transform(name)
     os.environ.setdefault("RERUN_ANALYTICS", "off")
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as the target
     t0 = time.perf_counter()
@@ -203,8 +226,11 @@ def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
               "--report", str(folder / "stages.json")])
     total = time.perf_counter() - t0
     # _sink includes nothing of the others; analysis and the FIR run inside Pipeline.push
+    for name, f in originals.items():  # put scipy.fft back as it was
+        setattr(scipy.fft, name, f)
     for key, sec in sorted(spent.items(), key=lambda kv: -kv[1]):
-        print(f"  {key:28s} {sec:6.1f} s  {sec / total:6.1%}")
+        of_fft = f"  (FFTs {in_fft[key]:.1f} s)" if in_fft.get(key) else ""
+        print(f"  {key:28s} {sec:6.1f} s  {sec / total:6.1%}{of_fft}")
     rest = total - sum(spent.values())
     print(f"  {'reading, chain glue, rest':28s} {rest:6.1f} s  {rest / total:6.1%}")
     print(f"  {'total (in-process)':28s} {total:6.1f} s  -> {path_minutes(path) * 60 / total:.1f}x "
@@ -212,6 +238,10 @@ def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
     others = total - spent["analysis"]
     print(f"  {'all but the analysis':28s} {others:6.1f} s  -> "
           f"{path_minutes(path) * 60 / others:.1f}x real time (the ceiling of a faster analysis)")
+    ffts = sum(in_fft.values())
+    print(f"  {'FFTs (pocketfft) in all':28s} {ffts:6.1f} s  {ffts / total:6.1%}  (the analysis "
+          f"alone needs {in_fft['analysis']:.1f} s of them; 60x real time leaves the analysis "
+          f"{path_minutes(path) - others:.1f} s in all)")
     if fresh_wall is not None:
         print(f"  {'fresh process beyond this':28s} {fresh_wall - total:6.1f} s  (imports, "
               "set-up; the in-process run has them already, and a warm page cache)")

@@ -122,17 +122,19 @@ def test_squat_shallower_than_the_threshold_in_heavy_corrugation(wavelength_m, p
     assert squat.depth_um == pytest.approx(depth_m * 1e6, rel=0.03)
 
 
-@pytest.mark.parametrize("ratio", [1.0, 1.25])
+@pytest.mark.parametrize(("ptp", "ratio"), [(60e-6, 1.0), (60e-6, 1.25), (150e-6, 0.4)])
 @pytest.mark.parametrize("wavelength_m", [0.04, 0.06, 0.1])
-def test_squat_as_deep_as_the_troughs_at_any_phase_of_the_corrugation(wavelength_m, ratio):
+def test_squat_as_deep_as_the_troughs_at_any_phase_of_the_corrugation(wavelength_m, ptp, ratio):
     """A squat 1.0 or 1.25 × the corrugation's p-p deep, 30 or 50 mm long, at six phases
     of the corrugation. On a crest it stands out of the troughs by less than 1.5 × (4 of
     these 12 were missed at 1.25 ×), or at 1.0 × not at all: its depth under the closing
     runs into the next trough's (4 of 12 missed with the 1.2 × stand-out; found by
     notching the corrugation out). The straight edge laid by the closing of the
     corrugated profile rested on what the null left of crests far out (0.14 m for a
-    30 mm squat in 100 mm corrugation, one sample from a weld)."""
-    n, ptp = 100_000, 60e-6
+    30 mm squat in 100 mm corrugation, one sample from a weld). A squat of 0.4 × the
+    p-p (60 µm in 150 µm corrugation) is found too: the limit is the least depth of a dip
+    (50 µm), as on plain rail, not the corrugation."""
+    n = 100_000
     for k, shift in enumerate(np.linspace(0.0, wavelength_m, 6, endpoint=False)):
         for length in (0.03, 0.05):
             h = _background(n, k) + sy.corrugation_patch(n, DX, 20.0, 80.0, wavelength_m, ptp)
