@@ -167,6 +167,8 @@ def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
     beyond it (imports, the recording's set-up)."""
     import collections
 
+    import scipy.fft
+
     import corrmeas.analysis.analyzer as an
     import corrmeas.decode.frames as fr
     import corrmeas.dsp.distance as dist
@@ -174,8 +176,6 @@ def stages(path: Path, folder: Path, fresh_wall: float | None = None) -> None:
     import corrmeas.pipeline as pl
     import corrmeas.session as se
     from corrmeas.cli import main as cli_main
-
-    import scipy.fft
 
     spent: dict[str, float] = collections.defaultdict(float)
     in_fft: dict[str, float] = collections.defaultdict(float)  # transforms, by stage
