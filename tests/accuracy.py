@@ -205,6 +205,10 @@ DIP_CASES = [
          seed=63),
     Case("squat", 80, depth_um=80, length_m=0.05, corr_wavelength_m=0.039911, corr_ptp_um=80,
          seed=65),
+    # 0.4x the p-p of a deep corrugation, on a crest: the notch's residue (waves longer
+    # than 2 m, 82 % of it) raised the hidden-dip threshold above the squat (session 8)
+    Case("squat", 40, depth_um=60, length_m=0.05, corr_wavelength_m=0.0399467, corr_ptp_um=150,
+         seed=63),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]

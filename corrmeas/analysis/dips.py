@@ -522,6 +522,10 @@ def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
         for order in (1, 2, 3):
             f = order / P * nfft  # line of the harmonic
             X[max(math.floor(0.92 * f) + 1, 1) : math.ceil(1.08 * f)] = 0.0
+        # and the waves longer than the closing element: no dip it finds is that long, but
+        # they raise the RMS (through the independent tier, λ > 2 m carried 82 % of what the
+        # notch left in 150 µm p-p corrugation: a 60 µm squat's 59 µm stayed below 65 µm)
+        X[: math.ceil(nfft / n_close)] = 0.0
         r = np.fft.irfft(X, nfft)
         del X
         size = min(n_close, _odd(0.5 * nfft))
