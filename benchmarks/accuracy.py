@@ -2,13 +2,17 @@
 
 Every case of ``tests/accuracy.py`` (corrugation over speeds, wavelengths and amplitudes;
 welds; squats; smooth track) is simulated by firmware_sim's independent tier and measured
-by the full chain. Usage: ``python benchmarks/accuracy.py``.
+by the full chain, on ballasted track; then the cases without corrugation around a dip on
+the urban track types (Nikex, embedded rail), and what a wrong track model costs.
+Usage: ``python benchmarks/accuracy.py [--ballasted-only]``.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -16,22 +20,56 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.accuracy import (
     CORRUGATION_MATRIX,
     DIP_CASES,
+    MISMATCH_CASES,
     SMOOTH_CASES,
+    URBAN_TRACKS,
     run_case,
     summary_numbers,
     table,
 )
 
 
-def main() -> None:
-    t0 = time.perf_counter()
-    outcomes = [run_case(c) for c in [*CORRUGATION_MATRIX, *DIP_CASES, *SMOOTH_CASES]]
-    print(table(outcomes))
+def summary(outcomes: list) -> str:
     s = summary_numbers(outcomes)
-    print(f"\ncorrugation patches found: {s['found_share'] * 100:.0f} % of {s['patches']:.0f} "
-          f"(target >= 95 %); worst wavelength error {s['max_wavelength_err'] * 100:.2f} % "
-          f"(target 2 %); worst p-p error {s['max_ptp_err'] * 100:.1f} % (target 15 %); "
-          f"worst start/end error {s['max_edge_err_m']:.2f} m (target 1 m)")
+    dips = [o for o in outcomes if o.case.kind in ("weld", "joint", "squat")]
+    found = [o for o in dips if o.found]
+    line = (f"corrugation patches found: {s['found_share'] * 100:.0f} % of {s['patches']:.0f} "
+            f"(target >= 95 %); worst wavelength error {s['max_wavelength_err'] * 100:.2f} % "
+            f"(target 2 %); worst p-p error {s['max_ptp_err'] * 100:.1f} % (target 15 %); "
+            f"worst start/end error {s['max_edge_err_m']:.2f} m (target 1 m)")
+    if dips:
+        line += (f"\nwelds, joints, squats: {len(found)} of {len(dips)} found as the right kind; "
+                 f"worst depth error {max(abs(o.depth_err) for o in found) * 100:.1f} % "
+                 f"(target 25 %); worst chainage error "
+                 f"{max(abs(o.chainage_err_m) for o in found):.3f} m (target 0.3 m)")
+    return line
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ballasted-only", action="store_true",
+                    help="only the ballasted-track table (the tests' full matrix)")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    every = [*CORRUGATION_MATRIX, *DIP_CASES, *SMOOTH_CASES]
+    outcomes = [run_case(c) for c in every]
+    print("seed-ballasted (the test matrix)")
+    print(table(outcomes))
+    print(summary(outcomes))
+    if not args.ballasted_only:
+        # the urban track types: every case without corrugation around a dip (their
+        # corrugation-and-dip cases probe the dip rules, which the track does not change)
+        for track in URBAN_TRACKS:
+            outs = [run_case(replace(c, track=track)) for c in every if not c.corr_ptp_um]
+            print(f"\n{track} (simulated and measured with its own model)")
+            print(table(outs))
+            print(summary(outs))
+        print("\nthe wrong track model told to the measurement (simulated -> measured as):")
+        for o in (run_case(c) for c in MISMATCH_CASES):
+            c = o.case
+            got = f"p-p error {o.ptp_err * 100:+.1f} %" if o.found else "not found"
+            print(f"  {c.track:>14} -> {c.measured_track:<14} {c.speed_kmh:>4.0f} km/h "
+                  f"{c.wavelength_m * 1e3:>4.0f} mm {c.ptp_um:>4.0f} µm: {got}")
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

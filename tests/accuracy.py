@@ -10,7 +10,7 @@ and ``benchmarks/accuracy.py`` (printing the full table).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -71,6 +71,9 @@ class Case:
     corr_ptp_um: float = 0.0
     track: str = "seed-ballasted"
     seed: int = 1
+    # the track model the measurement is told (the run's register); "" = ``track``. Only
+    # to show what a wrong register costs: the simulation always runs on ``track``
+    measured_track: str = ""
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,11 @@ def run_case(c: Case) -> Outcome:
     """Simulate the case with the independent tier and measure it."""
     sc = parse_scenario(scenario_text(c), where=f"accuracy case {c}")
     fr = sim_frames(sc, physics="independent")
-    session = Session(sc.config, Outputs(), source="accuracy")
+    config = sc.config
+    if c.measured_track and c.measured_track != c.track:
+        told = replace(c, track=c.measured_track)
+        config = parse_scenario(scenario_text(told), where=f"accuracy case {told}").config
+    session = Session(config, Outputs(), source="accuracy")
     for i in range(0, fr.size, 16384):
         session.feed(fr[i : i + 16384])
     session.close()
@@ -213,6 +220,26 @@ DIP_CASES = [
     Case("squat", 80, depth_um=200, length_m=0.05, seed=24),
 ]
 SMOOTH_CASES = [Case("smooth", 60, seed=31), Case("smooth", 100, seed=32)]
+
+# the urban track types of the seed's section 2 besides ballasted track: paved-in block
+# rail (Nikex) and embedded rail, each simulated and measured with its own model. The
+# benchmark runs every case on them; the tests a subset across speeds and wavelengths
+URBAN_TRACKS = ("nikex", "embedded-rail")
+URBAN_SUBSET = [
+    *(c for c in CORRUGATION_MATRIX if (c.speed_kmh, c.wavelength_m) in
+      ((30, 0.05), (60, 0.08), (120, 0.10), (120, 0.30))),
+    *(c for c in DIP_CASES if not c.corr_ptp_um and (c.kind, c.speed_kmh) in
+      (("weld", 100), ("squat", 80))),
+    SMOOTH_CASES[0],
+]
+# what a wrong register costs: embedded rail and Nikex measured as ballasted track, and
+# ballasted track as embedded rail (benchmark only)
+MISMATCH_CASES = [replace(c, track=sim, measured_track=told)
+                  for sim, told in (("embedded-rail", "seed-ballasted"),
+                                    ("nikex", "seed-ballasted"),
+                                    ("seed-ballasted", "embedded-rail"))
+                  for c in URBAN_SUBSET if c.kind == "corrugation"]
+URBAN_CASES = [replace(c, track=t) for t in URBAN_TRACKS for c in URBAN_SUBSET]
 
 
 def table(outcomes: list[Outcome]) -> str:

@@ -1,14 +1,15 @@
 """Measurement accuracy against the simulator's independent physics tier (issue 4).
 
 Cases: corrugation 30–300 mm at 30–120 km/h, 10–150 µm p-p; welds, joints and squats;
-smooth track. The simulation shares nothing with the measurement's continuous-beam inverse
-(discrete supports, non-linear Hertz contact, modal rail). ``benchmarks/accuracy.py``
-prints the whole table.
+smooth track; on ballasted track, and a subset on the urban track types (Nikex, embedded
+rail), each simulated and measured with its own track model. The simulation shares
+nothing with the measurement's continuous-beam inverse (discrete supports, non-linear
+Hertz contact, modal rail). ``benchmarks/accuracy.py`` prints the whole table.
 """
 
 import pytest
 
-from tests.accuracy import CORRUGATION_MATRIX, DIP_CASES, SMOOTH_CASES, run_case
+from tests.accuracy import CORRUGATION_MATRIX, DIP_CASES, SMOOTH_CASES, URBAN_CASES, run_case
 
 pytestmark = pytest.mark.slow
 
@@ -49,3 +50,26 @@ def test_welds_joints_and_squats(case):
 def test_smooth_track_gives_no_corrugation(case):
     o = run_case(case)
     assert o.corrugation_findings == 0
+
+
+@pytest.mark.parametrize("case", URBAN_CASES, ids=lambda c: f"{c.track}-{c.kind}-"
+                         f"{c.speed_kmh:g}kmh" + (f"-{c.wavelength_m * 1e3:g}mm"
+                                                  if c.wavelength_m else ""))
+def test_urban_track_types(case):
+    """The issue's tolerances on Nikex and embedded rail. Told the wrong model
+    (ballasted), the same patches read −83…−2 % in p-p and 2 of 8 are not found
+    (``benchmarks/accuracy.py``, docs/testing.md)."""
+    o = run_case(case)
+    if case.kind == "smooth":
+        assert o.corrugation_findings == 0
+    elif case.kind == "corrugation":
+        assert o.found
+        assert abs(o.wavelength_err) <= 0.02
+        assert abs(o.ptp_err) <= 0.15
+        assert abs(o.start_err_m) <= 1.0
+        assert abs(o.end_err_m) <= 1.0
+        assert o.corrugation_findings == 1
+    else:
+        assert o.found  # and of the right kind
+        assert abs(o.chainage_err_m) <= 0.3
+        assert abs(o.depth_err) <= 0.25
