@@ -218,6 +218,33 @@ def test_independent_tier_agrees_with_the_linear_tier():
     assert np.corrcoef(ind[sl], lin[sl])[0, 1] > 0.98
 
 
+def test_independent_tier_stitches_pieces_of_one_section_without_settling(monkeypatch):
+    """A track section longer than MAX_SEGMENT_S is simulated in pieces; each piece after
+    the first starts WARMUP_S early (the warm-up dropped), so the cut is neither flagged
+    SETTLING (12 m of geometry lost at 120 km/h before) nor visible: against one piece, the
+    stitched acceleration differs by less than 1 % RMS and 0.1 m/s² (the sensor noise)."""
+    from firmware_sim import sources
+
+    sc = make({"rail": ROUGH, "sim": {"duration_s": 1.6}, "channel": [
+        {"index": 0, "rail": "left", "axle": 1}]})
+
+    def run() -> tuple[np.ndarray, np.ndarray]:
+        blocks = list(Simulation(sc, "independent").blocks())
+        return (np.concatenate([b.clean for b in blocks], axis=1)[0],
+                np.concatenate([b.frame_flags for b in blocks], axis=1)[0])
+
+    whole, _ = run()
+    monkeypatch.setattr(sources, "MAX_SEGMENT_S", 0.6)  # cuts at 0.6 and 1.2 s
+    pieces, flags = run()
+    settle = (flags & dbc.AbaFlags.SETTLING) != 0
+    assert settle[: round(0.09 * FS / 28)].all()  # the run's start only
+    assert not settle[round(0.11 * FS / 28) :].any()
+    sl = slice(round(0.5 * FS), None)
+    d = pieces[sl] - whole[sl]
+    assert np.sqrt(np.mean(d**2)) < 0.01 * np.sqrt(np.mean(whole[sl] ** 2))
+    assert np.abs(d).max() < 0.1
+
+
 def test_entry_point_is_installed():
     out = subprocess.run(
         [sys.executable, "-c", "import sys; from firmware_sim.cli import main; "
