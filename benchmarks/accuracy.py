@@ -23,25 +23,23 @@ from tests.accuracy import (
     MISMATCH_CASES,
     SMOOTH_CASES,
     URBAN_TRACKS,
+    Outcome,
     run_case,
     summary_numbers,
     table,
 )
 
 
-def summary(outcomes: list) -> str:
+def summary(outcomes: list[Outcome]) -> str:
     s = summary_numbers(outcomes)
-    dips = [o for o in outcomes if o.case.kind in ("weld", "joint", "squat")]
-    found = [o for o in dips if o.found]
     line = (f"corrugation patches found: {s['found_share'] * 100:.0f} % of {s['patches']:.0f} "
             f"(target >= 95 %); worst wavelength error {s['max_wavelength_err'] * 100:.2f} % "
             f"(target 2 %); worst p-p error {s['max_ptp_err'] * 100:.1f} % (target 15 %); "
             f"worst start/end error {s['max_edge_err_m']:.2f} m (target 1 m)")
-    if dips:
-        line += (f"\nwelds, joints, squats: {len(found)} of {len(dips)} found as the right kind; "
-                 f"worst depth error {max(abs(o.depth_err) for o in found) * 100:.1f} % "
-                 f"(target 25 %); worst chainage error "
-                 f"{max(abs(o.chainage_err_m) for o in found):.3f} m (target 0.3 m)")
+    if s["dips"]:
+        line += (f"\nwelds, joints, squats: {s['dips_found']:.0f} of {s['dips']:.0f} found as the "
+                 f"right kind; worst depth error {s['max_depth_err'] * 100:.1f} % (target 25 %); "
+                 f"worst chainage error {s['max_chainage_err_m']:.3f} m (target 0.3 m)")
     return line
 
 

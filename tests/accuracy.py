@@ -265,7 +265,14 @@ def table(outcomes: list[Outcome]) -> str:
 def summary_numbers(outcomes: list[Outcome]) -> dict[str, float]:
     corr = [o for o in outcomes if o.case.kind == "corrugation"]
     found = [o for o in corr if o.found]
+    dips = [o for o in outcomes if o.case.kind in ("weld", "joint", "squat")]
+    dips_found = [o for o in dips if o.found]
     return {
+        "dips": len(dips),
+        "dips_found": len(dips_found),
+        "max_depth_err": max((abs(o.depth_err) for o in dips_found), default=np.nan),
+        "max_chainage_err_m": max((abs(o.chainage_err_m) for o in dips_found),
+                                  default=np.nan),
         "patches": len(corr),
         "found_share": len(found) / max(1, len(corr)),
         "max_wavelength_err": max((abs(o.wavelength_err) for o in found), default=np.nan),

@@ -14,6 +14,22 @@ from tests.accuracy import CORRUGATION_MATRIX, DIP_CASES, SMOOTH_CASES, URBAN_CA
 pytestmark = pytest.mark.slow
 
 
+def _check_patch(o):
+    """The issue's tolerances on a corrugation patch that was found."""
+    assert abs(o.wavelength_err) <= 0.02
+    assert abs(o.ptp_err) <= 0.15
+    assert abs(o.start_err_m) <= 1.0
+    assert abs(o.end_err_m) <= 1.0
+    assert o.corrugation_findings == 1  # nothing else reported as corrugation
+
+
+def _check_dip(o):
+    """The issue's tolerances on a weld, joint or squat."""
+    assert o.found  # and of the right kind
+    assert abs(o.chainage_err_m) <= 0.3
+    assert abs(o.depth_err) <= 0.25
+
+
 @pytest.fixture(scope="module")
 def corrugation_outcomes():
     return [run_case(c) for c in CORRUGATION_MATRIX]
@@ -29,21 +45,14 @@ def test_corrugation_wavelength_amplitude_extent(corrugation_outcomes, i):
     o = corrugation_outcomes[i]
     if not o.found:
         pytest.skip("not found (counted by the 95 % test)")
-    assert abs(o.wavelength_err) <= 0.02
-    assert abs(o.ptp_err) <= 0.15
-    assert abs(o.start_err_m) <= 1.0
-    assert abs(o.end_err_m) <= 1.0
-    assert o.corrugation_findings == 1  # nothing else reported as corrugation
+    _check_patch(o)
 
 
 @pytest.mark.parametrize("case", DIP_CASES, ids=lambda c: f"{c.kind}-{c.speed_kmh:g}kmh"
                          + (f"-in-{c.corr_wavelength_m * 1e3:g}mm-corrugation"
                             if c.corr_ptp_um else ""))
 def test_welds_joints_and_squats(case):
-    o = run_case(case)
-    assert o.found  # and of the right kind
-    assert abs(o.chainage_err_m) <= 0.3
-    assert abs(o.depth_err) <= 0.25
+    _check_dip(run_case(case))
 
 
 @pytest.mark.parametrize("case", SMOOTH_CASES, ids=lambda c: f"smooth-{c.speed_kmh:g}kmh")
@@ -64,12 +73,6 @@ def test_urban_track_types(case):
         assert o.corrugation_findings == 0
     elif case.kind == "corrugation":
         assert o.found
-        assert abs(o.wavelength_err) <= 0.02
-        assert abs(o.ptp_err) <= 0.15
-        assert abs(o.start_err_m) <= 1.0
-        assert abs(o.end_err_m) <= 1.0
-        assert o.corrugation_findings == 1
+        _check_patch(o)
     else:
-        assert o.found  # and of the right kind
-        assert abs(o.chainage_err_m) <= 0.3
-        assert abs(o.depth_err) <= 0.25
+        _check_dip(o)

@@ -699,15 +699,18 @@ def _straight_edge(
     (the depth below the closing) either side of ``p``, at most ``max_half`` and
     ¾ × ``reach``.
     """
-    n = h.size
-    half = 0.5 * dmax
-    lo = max(p - max_half, 0)
-    below = np.flatnonzero(D[lo:p] < half)
-    left = lo + int(below[-1]) if below.size else lo
-    hi = min(p + max_half + 1, n)
-    below = np.flatnonzero(D[p + 1 : hi] < half)
-    right = p + 1 + int(below[0]) if below.size else hi - 1
-    return _bitangent(h, v, p, right - left, max_half, reach)
+    lo, hi = max(p - max_half, 0), min(p + max_half + 1, h.size)
+    return _bitangent(h, v, p, _width_at(D[lo:hi], p - lo, 0.5 * dmax), max_half, reach)
+
+
+def _width_at(depth: FloatArray, k: int, level: float) -> int:
+    """Width (samples) of the dip at ``k`` of ``depth`` at ``level``: from the last sample
+    before ``k`` shallower than it to the first after (the window's ends if none)."""
+    below = np.flatnonzero(depth[:k] < level)
+    left = int(below[-1]) if below.size else 0
+    below = np.flatnonzero(depth[k + 1 :] < level)
+    right = k + 1 + int(below[0]) if below.size else depth.size - 1
+    return right - left
 
 
 def _bitangent(h: FloatArray, v: BoolArray, p: int, width: int, max_half: int,
@@ -752,16 +755,10 @@ def _straight_edge_nulled(h: FloatArray, v: BoolArray, D: FloatArray, p: int, dm
     if first is None:
         return None
     a, b, q, depth = first
-    n = h.size
-    lo, hi = max(q - max_half, 0), min(q + max_half + 1, n)
+    lo, hi = max(q - max_half, 0), min(q + max_half + 1, h.size)
     t = np.arange(lo, hi)
     dev = h[a] + (h[b] - h[a]) * (t - a) / (b - a) - h[lo:hi]
-    k = q - lo
-    shallow = np.flatnonzero(dev[:k] < 0.5 * depth)
-    left = int(shallow[-1]) if shallow.size else 0
-    shallow = np.flatnonzero(dev[k + 1 :] < 0.5 * depth)
-    right = k + 1 + int(shallow[0]) if shallow.size else hi - lo - 1
-    second = _bitangent(h, v, q, right - left, max_half, reach)
+    second = _bitangent(h, v, q, _width_at(dev, q - lo, 0.5 * depth), max_half, reach)
     return first if second is None else second
 
 
