@@ -593,7 +593,7 @@ def _sine_nulled(h: FloatArray, v: BoolArray, a: int, b: int, period: int,
     def fit(P: float) -> tuple[float, NDArray[np.float64]]:
         w = 2.0 * np.pi * tc / P
         A = np.column_stack((base, np.cos(w), np.sin(w), np.cos(2 * w), np.sin(2 * w)))
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        coef = np.asarray(np.linalg.lstsq(A, y, rcond=None)[0], dtype=np.float64)
         return float(np.mean((y - A @ coef) ** 2)), coef
 
     def best(grid: NDArray[np.float64]) -> float:
