@@ -188,6 +188,8 @@ def test_link_down_and_up_keeps_ingest_running(tmp_path, record_property):
         subprocess.run(["ip", "link", "set", sc.CHANNEL, "up"], check=True)
     result = sender.finish()
     rc = live.finish()
+    record_property("live_exit_after_sender_s", round(live.exit_s, 1))
+    record_property("time_scale", round(sc.time_scale(), 1))
     delivered, witness_errors = listener.stop()
     assert rc == 0, live.proc.output()
     assert result["attempted"] == frames.size

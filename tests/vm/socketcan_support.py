@@ -13,6 +13,7 @@ time.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import functools
 import hashlib
 import importlib
@@ -70,6 +71,15 @@ SENDER = Path(__file__).with_name("send_frames.py")
 REQUIRED = os.environ.get("CORRMEAS_REQUIRE_SOCKETCAN") == "1"
 STARTUP_TIMEOUT_S = float(os.environ.get("CORRMEAS_SOCKETCAN_STARTUP_S", "300"))
 SETTLE_S = 1.5  # from the .rrd appearing to the receiver thread running
+EXIT_WORK_NATIVE_S = 3.0
+"""What a ``corrmeas live`` run of these tests does after its last frame, on the host: the
+backlog of analysis, the end of the analysis, closing the .rrd and the report. Measured
+natively well under 1 s; in the VM about 34 s after the idle timeout at a time scale of
+about 42 (the 8 s link-down run). Time limits on it are this × :func:`time_scale`, and
+never below ``SOFTWARE_FLOOR_S``: on a host where emulation runs three times slower the
+same work takes over 100 s, which is not a hang."""
+SOFTWARE_FLOOR_S = 120.0
+DUMP_WAIT_S = 15.0  # after SIGABRT: time for the child to write its threads' stacks
 
 
 def unavailable(reason: str) -> None:
@@ -200,6 +210,7 @@ def child_env(tmp: Path) -> dict[str, str]:
     env.setdefault("RERUN_ANALYTICS", "off")
     env.setdefault("MESA_SHADER_CACHE_DIR", str(tmp / "mesa-cache"))
     env.setdefault("PYTHONUNBUFFERED", "1")
+    env.setdefault("PYTHONFAULTHANDLER", "1")  # SIGABRT dumps every thread's stack
     return env
 
 
@@ -265,6 +276,7 @@ def _fork_main(program: Program, args: list[str], out_path: Path, cwd: Path,
         sys.stdin = open(0, closefd=False)  # noqa: SIM115
         sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
         sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+        faulthandler.enable(file=sys.stderr, all_threads=True)  # into the output file
         os.chdir(cwd)
         os.environ.clear()
         os.environ.update(env)
@@ -298,13 +310,23 @@ class Proc:
         return self.popen.poll() is None
 
     def wait(self, timeout: float) -> int:
-        """Wait for the exit; kill and fail if it takes longer than ``timeout`` s."""
+        """Wait for the exit; past ``timeout`` s fail, with every thread's stack.
+
+        A child that is still running is sent SIGABRT first: its fault handler (enabled
+        in every child, :func:`child_env` and :func:`_fork_main`) writes the Python stack
+        of each thread into its output, which tells a hang (a thread blocked, the same
+        place in every dump) from slow progress. Then it is killed.
+        """
         try:
             return self.popen.wait(timeout)
         except subprocess.TimeoutExpired:
+            self.signal(signal.SIGABRT)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.popen.wait(DUMP_WAIT_S)
             self.kill()
-            pytest.fail(f"{self.name} still running after {timeout:.0f} s; output:\n"
-                        f"{self.output()}")
+            pytest.fail(f"{self.name} still running after {timeout:.0f} s (time scale "
+                        f"{time_scale():.1f}); its output, with the stacks of its threads "
+                        f"at SIGABRT:\n{self.output()}")
 
     def signal(self, signo: int) -> None:
         if self.alive():
@@ -347,6 +369,12 @@ def time_scale() -> float:
     return max(1.0, bench() / float(host))
 
 
+def software_timeout(native_s: float = EXIT_WORK_NATIVE_S) -> float:
+    """A time limit on work of the software (not of the bus): ``native_s`` × the time scale,
+    at least ``SOFTWARE_FLOOR_S``."""
+    return max(SOFTWARE_FLOOR_S, native_s * time_scale())
+
+
 @dataclass
 class LiveRun:
     """``corrmeas live --interface socketcan --channel vcan0`` in its own process."""
@@ -356,6 +384,7 @@ class LiveRun:
     rrd: Path
     report_path: Path
     startup_s: float = float("nan")
+    exit_s: float = float("nan")  # from finish() being called to the exit
 
     def wait_ready(self) -> float:
         """Block until the session is set up (the .rrd exists) and the receiver runs.
@@ -381,9 +410,16 @@ class LiveRun:
         self.startup_s = time.monotonic() - self.proc.started
         return self.startup_s
 
-    def finish(self, timeout: float = 120.0) -> int:
-        """Wait for the exit (it stops itself: --idle-timeout); the exit code."""
-        return self.proc.wait(timeout)
+    def finish(self, timeout: float | None = None) -> int:
+        """Wait for the exit (it stops itself: --idle-timeout); the exit code.
+
+        The limit defaults to :func:`software_timeout` from now: the idle timeout itself
+        is a few seconds, the rest is the software's work after the last frame.
+        """
+        t = time.monotonic()
+        rc = self.proc.wait(timeout if timeout is not None else software_timeout())
+        self.exit_s = time.monotonic() - t
+        return rc
 
     def stop_when_recorded(self, frames: int, timeout: float = 120.0) -> int:
         """SIGTERM once the recording holds ``frames`` frames; the exit code.
@@ -407,7 +443,7 @@ class LiveRun:
         assert self.proc.alive(), f"corrmeas live ended early:\n{self.proc.output()}"
         assert got >= frames, f"recorded {got} of {frames} frames in {timeout:.0f} s"
         self.proc.signal(signal.SIGTERM)
-        return self.proc.wait(timeout)
+        return self.proc.wait(max(timeout, software_timeout()))
 
     def summary(self) -> dict[str, Any]:
         """The report's ``summary``."""
@@ -456,7 +492,7 @@ class Sender:
     def finish(self, timeout: float | None = None) -> dict[str, Any]:
         """Wait for the end of sending; the sender's result (see send_frames.py)."""
         span = (self.frames["timestamp_ns"][-1] - self.frames["timestamp_ns"][0]) / 1e9
-        rc = self.proc.wait(timeout if timeout is not None else span + 60.0)
+        rc = self.proc.wait(timeout if timeout is not None else span + software_timeout(0.5))
         assert rc == 0, f"frame sender failed ({rc}):\n{self.proc.output()}"
         return json.loads(self.result_path.read_text())
 
@@ -497,7 +533,7 @@ class Listener:
     def stop(self) -> tuple[np.ndarray, list[str]]:
         """End it (SIGTERM); the frames it received and the receive errors it saw."""
         self.proc.signal(signal.SIGTERM)
-        assert self.proc.wait(120) == 0, self.proc.output()
+        assert self.proc.wait(software_timeout()) == 0, self.proc.output()
         info = json.loads(self.out.with_suffix(".json").read_text())
         return np.load(self.out), info["errors"]
 
