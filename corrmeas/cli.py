@@ -10,13 +10,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
 from corrmeas import __version__, allocator
+from corrmeas.argtypes import positive as positive_float
 from corrmeas.errors import (
     EXIT_DAMAGED,
     EXIT_OK,
@@ -24,7 +25,6 @@ from corrmeas.errors import (
     ConfigError,
     run_command,
 )
-from corrmeas.reporting.cli import positive as positive_float
 
 if TYPE_CHECKING:
     from corrmeas.sinks.rerun_sink import RerunTarget
@@ -92,52 +92,36 @@ def _rerun_target(args: argparse.Namespace, default_rrd: Path | None) -> RerunTa
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from corrmeas.config import load_config, parse_config
-    from corrmeas.errors import DamagedLogError
-    from corrmeas.protocol.dbc import DBC_SHA256
-    from corrmeas.session import Outputs, Session
+    from corrmeas.offline import replay
     from corrmeas.sources.files import open_recording
 
     rec = open_recording(args.run)
-    if args.vehicle:
-        cfg = load_config(args.vehicle)
-    elif rec.config_toml:
-        cfg = parse_config(rec.config_toml, where=f"{rec.path} (embedded configuration)")
-    else:
-        raise ConfigError(f"{rec.path}: a {rec.kind} log carries no run configuration; "
-                          "give one with --vehicle FILE.toml")
-    if rec.dbc_sha256 is not None and rec.dbc_sha256 != DBC_SHA256:
-        raise ConfigError(f"{rec.path}: recorded with a different DBC (sha256 "
-                          f"{rec.dbc_sha256[:12]}…, this version decodes {DBC_SHA256[:12]}…)")
     stem = rec.path.name.split(".")[0]
-    outputs = Outputs(
-        rerun=_rerun_target(args, Path(f"{stem}.rrd")),
-        report=Path(args.report) if args.report else Path(f"{stem}.report.json"),
-        profile=Path(args.profile) if args.profile else None,
-    )
-    allocator.tune()  # memory does not creep up with the run's length
-    session = Session(cfg, outputs, source=str(rec.path))
     bar = _progress(args, rec.duration_s)
-    damage: str | None = None
-    t0: int | None = None
+    t0: list[int] = []
+
+    def progress(session: Any, batch: np.ndarray) -> None:
+        if bar is None or not batch.size:
+            return
+        if not t0:
+            t0.append(int(batch["timestamp_ns"][0]))
+        bar.n = round((int(batch["timestamp_ns"][-1]) - t0[0]) / 1e9, 1)
+        bar.set_postfix_str(f"chainage {session.last_chainage_m:.0f} m, "
+                            f"{session.last_speed_ms * 3.6:.0f} km/h", refresh=False)
+        bar.update(0)
+
     try:
-        for batch in _coalesce(rec.batches(), args.batch_frames):
-            session.feed(batch)
-            if bar is not None and batch.size:
-                t0 = int(batch["timestamp_ns"][0]) if t0 is None else t0
-                bar.n = round((int(batch["timestamp_ns"][-1]) - t0) / 1e9, 1)
-                bar.set_postfix_str(f"chainage {session.last_chainage_m:.0f} m, "
-                                    f"{session.last_speed_ms * 3.6:.0f} km/h", refresh=False)
-                bar.update(0)
-    except DamagedLogError as err:
-        damage = str(err)
+        result = replay(rec, args.vehicle,
+                        rerun=_rerun_target(args, Path(f"{stem}.rrd")),
+                        report=args.report or f"{stem}.report.json",
+                        profile=args.profile, batch_frames=args.batch_frames,
+                        on_batch=progress)
     finally:
         if bar is not None:
             bar.close()
-    summary = session.close(damage=damage)
-    print(summary.paragraph())
-    if damage is not None:
-        print(f"corrmeas: error: {damage}", file=sys.stderr)
+    print(result.summary.paragraph())
+    if result.damage is not None:
+        print(f"corrmeas: error: {result.damage}", file=sys.stderr)
         return EXIT_DAMAGED
     return EXIT_OK
 
@@ -280,27 +264,6 @@ def _cmd_live(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _coalesce(batches: Iterator[np.ndarray], frames: int) -> Iterator[np.ndarray]:
-    """Join small batches into ones of at least ``frames`` frames (fewer, larger FFTs)."""
-    pending: list[np.ndarray] = []
-    n = 0
-    from corrmeas.errors import DamagedLogError
-
-    try:
-        for b in batches:
-            pending.append(b)
-            n += b.size
-            if n >= frames:
-                yield np.concatenate(pending)
-                pending, n = [], 0
-    except DamagedLogError:  # what was read before the damage is processed first
-        if pending:
-            yield np.concatenate(pending)
-        raise
-    if pending:
-        yield np.concatenate(pending)
-
-
 def _progress(args: argparse.Namespace, total_s: float | None) -> Any:
     if args.no_progress or not sys.stdout.isatty():
         return None
@@ -395,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.set_defaults(func=_cmd_live, record=None)
 
     from corrmeas.reporting.cli import add_report_parser, add_roughness_parser
-    from corrmeas.reporting.compare import add_compare_parser, add_diagnose_parser
+    from corrmeas.runs.compare import add_compare_parser, add_diagnose_parser
 
     add_roughness_parser(sub)
     add_report_parser(sub)

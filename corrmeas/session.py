@@ -398,8 +398,14 @@ class Session:
             self.rerun.geo_points(np.column_stack([lat, lon]), texts)
 
     def write_report(self, path: Path, fs: float) -> None:
-        """The JSON report: findings and the run summary."""
-        report = {
+        """The JSON report: findings and the run summary (:meth:`report_dict`)."""
+        path.write_text(json.dumps(self.report_dict(fs), indent=2, allow_nan=False,
+                                   default=jsonable) + "\n", encoding="utf-8")
+
+    def report_dict(self, fs: float | None = None) -> dict[str, Any]:
+        """The report as a JSON-ready dict (after :meth:`close`)."""
+        fs = self.cfg.daq.sample_rate_hz if fs is None else fs
+        return {
             "corrmeas_version": __version__,
             "units": {"length": "m", "speed": "m/s", "amplitude": "µm (fields *_um)"},
             "findings": [finding_dict(ch, f, seen) for (ch, f), seen in
@@ -409,8 +415,6 @@ class Session:
             "grinding": [grinding_dict(r) for r in self.grinding],
             "sample_rate_hz": fs,
         }
-        path.write_text(json.dumps(report, indent=2, allow_nan=False, default=_jsonable) + "\n",
-                        encoding="utf-8")
 
 
 def finding_dict(channel: int, f: Finding,
@@ -453,7 +457,8 @@ def finding_text(channel: int, f: Finding, seen_by_channels: tuple[int, ...] | N
             f"{f.severity}")
 
 
-def _jsonable(o: object) -> object:
+def jsonable(o: object) -> object:
+    """``json.dumps`` default: numpy scalars as Python values."""
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from corrmeas.analysis.findings import Envelope
+from corrmeas.analysis.model import Envelope
 from corrmeas.analysis.stores import EnvelopeStore, RowStore
 
 

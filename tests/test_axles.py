@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from corrmeas.analysis.axles import seen_by
-from corrmeas.analysis.findings import Finding
+from corrmeas.analysis.model import Finding
 from corrmeas.pipeline import Pipeline
 from corrmeas.session import Outputs, Session
 from firmware_sim.run import frames as sim_frames

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from corrmeas.analysis import Profile
+from corrmeas.analysis.bands import band_traces
 from corrmeas.cli import main
-from corrmeas.standards.acceptance import StreamingAcceptance, _take, band_traces, evaluate
+from corrmeas.standards.acceptance import StreamingAcceptance, _take, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 

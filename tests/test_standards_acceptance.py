@@ -7,6 +7,7 @@ import pytest
 
 from corrmeas.analysis import AnalysisSettings, Profile, analyse
 from corrmeas.analysis import synthetic as sy
+from corrmeas.analysis.bands import band_traces
 from corrmeas.errors import ConfigError
 from corrmeas.standards.acceptance import (
     GRASSIE_PTP,
@@ -14,7 +15,6 @@ from corrmeas.standards.acceptance import (
     AcceptanceCriteria,
     BandLimit,
     assess_profile,
-    band_traces,
     evaluate,
     load_criteria,
 )

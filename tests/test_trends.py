@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from corrmeas.analysis.profile import Profile
-from corrmeas.analysis.trends import (
+from corrmeas.cli import main
+from corrmeas.errors import ConfigError
+from corrmeas.runs.trends import (
     MONTH_S,
     PatchObservation,
     Traffic,
@@ -28,8 +30,6 @@ from corrmeas.analysis.trends import (
     patch_trends,
     stretch_trends,
 )
-from corrmeas.cli import main
-from corrmeas.errors import ConfigError
 from tests.multirun import RunSpec, corrugation, simulate, write_profile
 
 ERROR_M = 3.7

@@ -7,9 +7,9 @@ Layers: :mod:`profile` (input), :mod:`bands` (band filters, moving p-p/RMS),
 """
 
 from corrmeas.analysis.analyzer import AnalysisResult, Analyzer, PushResult, analyse
-from corrmeas.analysis.bands import DEFAULT_BANDS, Band, BandTrace, band_signals
+from corrmeas.analysis.bands import BandTrace, band_signals
 from corrmeas.analysis.errors import AnalysisInputError
-from corrmeas.analysis.findings import Finding
+from corrmeas.analysis.model import DEFAULT_BANDS, Band, Finding
 from corrmeas.analysis.profile import Grid, Profile
 from corrmeas.analysis.settings import GRASSIE_RMS_M, AnalysisSettings
 from corrmeas.analysis.spectrum import (

@@ -55,7 +55,6 @@ from corrmeas.analysis.bands import (
     quantise_wavelength,
 )
 from corrmeas.analysis.dips import (
-    DipCandidate,
     detect_dips,
     dip_findings,
     dip_margin,
@@ -65,8 +64,6 @@ from corrmeas.analysis.dips import (
 from corrmeas.analysis.errors import AnalysisInputError
 from corrmeas.analysis.findings import (
     CorrugationCandidate,
-    Envelope,
-    Finding,
     SpectralPeak,
     WheelContext,
     WheelEvidence,
@@ -76,6 +73,7 @@ from corrmeas.analysis.findings import (
     spectral_peaks_rows,
     wheel_findings,
 )
+from corrmeas.analysis.model import DipCandidate, Envelope, Finding
 from corrmeas.analysis.profile import Grid, Profile
 from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.analysis.spectrum import (

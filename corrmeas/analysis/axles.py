@@ -16,7 +16,7 @@ finding, the channels of its rail that found the same thing:
 
 Examples
 --------
->>> from corrmeas.analysis.findings import Finding
+>>> from corrmeas.analysis.model import Finding
 >>> def corr(a, b, lam):
 ...     return Finding("left", "corrugation", a, b, (a + b) / 2, lam, "30-100mm", 40.0,
 ...                    14.0, None, b - a, "high", a, b)
@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from corrmeas.analysis.findings import Finding
+from corrmeas.analysis.model import Finding
 
 #: Kinds of isolated dips, matched with one another.
 DIP_KINDS = frozenset({"weld", "joint", "squat"})

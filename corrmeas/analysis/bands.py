@@ -43,72 +43,19 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage, signal
 
+from corrmeas.analysis.model import Band
+from corrmeas.analysis.profile import Profile
+from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.errors import ConfigError
-
-if TYPE_CHECKING:
-    from corrmeas.analysis.profile import Profile
-    from corrmeas.analysis.settings import AnalysisSettings
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
-
-
-@dataclass(frozen=True)
-class Band:
-    """A corrugation wavelength band.
-
-    Attributes
-    ----------
-    name : str
-        Label used in reports, e.g. ``"30-100mm"``.
-    shortest_m, longest_m : float
-        Band edges as wavelengths, m.
-    window_m : float
-        Length of the moving window for peak-to-peak and RMS, m.
-    """
-
-    name: str
-    shortest_m: float
-    longest_m: float
-    window_m: float
-
-    @property
-    def k_lo(self) -> float:
-        """Lower edge wavenumber, 1/m (cycles per metre)."""
-        return 1.0 / self.longest_m
-
-    @property
-    def k_hi(self) -> float:
-        """Upper edge wavenumber, 1/m."""
-        return 1.0 / self.shortest_m
-
-
-#: EN 13231-3 bands. Windows: 1 m holds ≥ 3.3 wavelengths of the longest wave of
-#: each of the three short bands (10 of the 30–100 mm band's); the 300–1000 mm band
-#: needs 3 m for 3 wavelengths of 1 m.
-DEFAULT_BANDS: tuple[Band, ...] = (
-    Band("10-30mm", 0.010, 0.030, 1.0),
-    Band("30-100mm", 0.030, 0.100, 1.0),
-    Band("100-300mm", 0.100, 0.300, 1.0),
-    Band("300-1000mm", 0.300, 1.000, 3.0),
-)
-
-
-def band_of(wavelength_m: float, bands: Sequence[Band]) -> int | None:
-    """Index of the band holding ``wavelength_m`` (lower edge inclusive), or None."""
-    for i, b in enumerate(bands):
-        if b.shortest_m <= wavelength_m < b.longest_m:
-            return i
-    if bands and wavelength_m == bands[-1].longest_m:
-        return len(bands) - 1
-    return None
 
 
 def lowpass_kernel(
@@ -929,3 +876,52 @@ def narrow_envelope(
     a = window_sum(ya, a0, step // D, count, 2 * Sd + 1) / (2 * Sd + 1)
     amp[ok_a] = a[ok_a]
     return ptp, rms, amp, ok_w, ok_a
+
+
+def band_traces(
+    profile: Profile,
+    settings: AnalysisSettings | None = None,
+    *,
+    block_m: float = 100.0,
+) -> BandTrace:
+    """Moving p-p and RMS of each band every ``settings.output_step_m`` (0.1 m).
+
+    The same filters and windows as :class:`corrmeas.analysis.Analyzer` (it wraps
+    :func:`~corrmeas.analysis.bands.windowed_stats`), without the spectra and
+    findings. Output points sit on grid indices that are multiples of the step
+    (counted from path distance 0); a point is invalid (NaN) where its filter or
+    window touches a gap or the ends of the data. Processed in blocks of
+    ``block_m`` with the kernel and window as context (memory stays bounded; the
+    result does not depend on it).
+    """
+    s = settings or AnalysisSettings()
+    dx = profile.dx_m
+    step = round(s.output_step_m / dx)
+    if step < 1 or abs(step * dx - s.output_step_m) > 1e-6 * s.output_step_m:
+        raise ConfigError(f"output_step_m={s.output_step_m} is not a multiple of dx_m={dx}")
+    kernels = band_kernels(s, dx)
+    halves = tuple(round(0.5 * b.window_m / dx) for b in s.bands)
+    margin = max(k.size // 2 + w for k, w in zip(kernels, halves, strict=True)) + 1
+    n = profile.n_samples
+    i0 = round(profile.x0_m / dx)
+    first = (-i0) % step
+    centres_all = np.arange(first, n, step, dtype=np.intp)
+    nb = len(s.bands)
+    ptp = np.full((nb, centres_all.size), np.nan)
+    rms = np.full((nb, centres_all.size), np.nan)
+    ok = np.zeros((nb, centres_all.size), dtype=bool)
+    h = profile.height_m
+    v = profile.usable
+    per_block = max(1, round(block_m / (step * dx)))
+    for j0 in range(0, centres_all.size, per_block):
+        g = centres_all[j0 : j0 + per_block]
+        lo = max(int(g[0]) - margin, 0)
+        hi = min(int(g[-1]) + margin + 1, n)
+        for b, (kern, w) in enumerate(zip(kernels, halves, strict=True)):
+            p, r, o = windowed_stats(h[lo:hi], v[lo:hi], kern, w, g - lo)
+            sl = slice(j0, j0 + g.size)
+            ptp[b, sl] = np.where(o, p, np.nan)
+            rms[b, sl] = np.where(o, r, np.nan)
+            ok[b, sl] = o
+    x = profile.x0_m + dx * centres_all.astype(np.float64)
+    return BandTrace(profile.rail, s.bands, x, profile.chainage_at(x), ptp, rms, ok)

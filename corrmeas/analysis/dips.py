@@ -17,58 +17,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
 from corrmeas.analysis.bands import support_ok, window_sum
-from corrmeas.analysis.findings import _M_TO_UM, SQRT8, Finding, Kind, severity_of
+from corrmeas.analysis.model import M_TO_UM, SQRT8, DipCandidate, Finding, Kind, severity_of
 from corrmeas.analysis.profile import Grid
 from corrmeas.analysis.settings import AnalysisSettings
-from corrmeas.analysis.spectrum import _interpolate_line
+from corrmeas.analysis.spectrum import interpolate_line
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
-
-
-@dataclass(frozen=True, slots=True)
-class DipCandidate:
-    """A measured local dip.
-
-    Attributes
-    ----------
-    index : int
-        Run sample of the deepest point below the straight edge.
-    depth_m : float
-        Greatest deviation below the straight edge, m.
-    shoulder_a, shoulder_b : int
-        Run samples where the straight edge rests, a < b.
-    reference_rms_m : float
-        Local RMS the depth was compared with, m.
-    speed_ms : float or None
-    rise_m : float
-        Sharpest rise or fall over 20 mm within 0.1 × the length (at least 40 mm) of
-        the deepest point, less what the changes over 20 mm beside it predict
-        (:func:`_step_profile`: the smooth shape of the dip cancels), m: the step between
-        the rail ends of a joint; NaN if not measurable. In corrugation on the rail with
-        the sine fitted beside the dip taken away (:func:`_sine_nulled`), or where none
-        fits over the corrugation's period (:func:`_corrugation_period`) instead of 20 mm.
-    """
-
-    index: int
-    depth_m: float
-    shoulder_a: int
-    shoulder_b: int
-    reference_rms_m: float
-    speed_ms: float | None = None
-    rise_m: float = math.nan
-
-    def length_m(self, dx_m: float) -> float:
-        """Distance between the shoulders, m."""
-        return (self.shoulder_b - self.shoulder_a) * dx_m
 
 
 def dip_margin(settings: AnalysisSettings, dx_m: float) -> int:
@@ -638,7 +600,7 @@ def _periodogram_period(idx: IntArray, y: FloatArray, p_lo: float, p_hi: float) 
         if float(pw[k]) > best_p:
             best_k, best_p, harmonic = k, float(pw[k]), order
     # the line interpolated as the section spectra's peaks are (log-parabola, ±½ line)
-    return harmonic * nfft / _interpolate_line(pw, best_k, pw.size, 1.0, float(best_k))
+    return harmonic * nfft / interpolate_line(pw, best_k, pw.size, 1.0, float(best_k))
 
 
 def _sine_residuals(tc: FloatArray, base: FloatArray, y: FloatArray,
@@ -858,7 +820,7 @@ def dip_findings(
                 band=None,
                 peak_to_peak_um=None,
                 rms_um=None,
-                depth_um=d.depth_m * _M_TO_UM,
+                depth_um=d.depth_m * M_TO_UM,
                 length_m=d.length_m(grid.dx_m),
                 severity=severity_of(d.depth_m, *settings.dip_severity_m),
                 path_start_m=grid.x(d.shoulder_a),

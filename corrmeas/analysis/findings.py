@@ -32,95 +32,33 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from corrmeas.analysis.bands import Band, band_of
+from corrmeas.analysis.model import (
+    M_TO_UM,
+    SQRT8,
+    Band,
+    DipCandidate,
+    Envelope,
+    Finding,
+    Severity,
+    band_of,
+    severity_of,
+)
 from corrmeas.analysis.profile import Grid
 from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.analysis.spectrum import Psd, SectionSpectra
 from corrmeas.analysis.stores import RowStore, StoredEnvelope
 from corrmeas.analysis.wheel import WheelLines
 
-if TYPE_CHECKING:
-    from corrmeas.analysis.dips import DipCandidate
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
 
-Kind = Literal["corrugation", "weld", "joint", "squat", "wheel"]
-Severity = Literal["low", "medium", "high"]
-
-SQRT8 = 2.0 * math.sqrt(2.0)
-_M_TO_UM = 1e6
 _MAX_CANDIDATES_PER_BAND = 3
 _EPS = float(np.finfo(np.float64).eps)
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One finding along a rail.
-
-    Attributes
-    ----------
-    rail : str
-    kind : {"corrugation", "weld", "joint", "squat", "wheel"}
-    start_m, end_m : float
-        Chainage extent, m (``start_m <= end_m``).
-    chainage_m : float
-        Chainage of the deepest point (dips) or of the centre (patches, wheel), m.
-    dominant_wavelength_m : float or None
-        Corrugation wavelength; for a wheel the strongest line ``C/n`` (or ``C``).
-    band : str or None
-        Name of the band holding the dominant wavelength.
-    peak_to_peak_um, rms_um : float or None
-        Corrugation: median moving peak-to-peak and RMS of the narrow-band signal
-        at the dominant wavelength, µm. Wheel: equivalent values of the
-        wheel-related lines.
-    depth_um : float or None
-        Dips: straight-edge depth, µm. Wheel: median depth of the flat's impacts.
-    length_m : float
-        Dips: distance between the shoulders; patches and wheel: extent, m.
-    severity : {"low", "medium", "high"}
-    path_start_m, path_end_m : float
-        The extent as path distance, m.
-    speed_ms : float or None
-        Mean speed over the finding, m/s.
-    harmonics : tuple of int
-        Wheel: the wheel-related orders n (wavelength C/n).
-    count : int
-        Wheel: number of periodic impacts; corrugation: number of sections.
-    """
-
-    rail: str
-    kind: Kind
-    start_m: float
-    end_m: float
-    chainage_m: float
-    dominant_wavelength_m: float | None
-    band: str | None
-    peak_to_peak_um: float | None
-    rms_um: float | None
-    depth_um: float | None
-    length_m: float
-    severity: Severity
-    path_start_m: float
-    path_end_m: float
-    speed_ms: float | None = None
-    harmonics: tuple[int, ...] = ()
-    count: int = 1
-
-
-def severity_of(value: float, medium: float, high: float) -> Severity:
-    """``"high"`` at or above ``high``, ``"medium"`` at or above ``medium``, else ``"low"``."""
-    if value >= high:
-        return "high"
-    if value >= medium:
-        return "medium"
-    return "low"
 
 
 # --------------------------------------------------------------------------- spectra
@@ -480,32 +418,6 @@ def spectral_peaks_rows(
     return peaks, best_lam, best_conc
 
 
-@dataclass(frozen=True, eq=False)
-class Envelope:
-    """Narrow-band moving RMS, peak-to-peak and amplitude on the output grid.
-
-    Point ``j`` is centred on run sample ``first + j·step``.
-
-    Attributes
-    ----------
-    first, step : int
-    rms_m, ptp_m : ndarray
-        Moving RMS and p-p (band window) of the narrow-band signal, m.
-    amplitude_m : ndarray
-        Instantaneous amplitude averaged over 2 λ, m.
-    ok, ok_amplitude : ndarray of bool
-        Validity of the windowed values and of the amplitude.
-    """
-
-    first: int
-    step: int
-    rms_m: FloatArray
-    ptp_m: FloatArray
-    amplitude_m: FloatArray
-    ok: BoolArray
-    ok_amplitude: BoolArray
-
-
 @dataclass(frozen=True, eq=False, slots=True)
 class CorrugationCandidate:
     """A spectral peak of one section together with its narrow-band envelope.
@@ -769,8 +681,8 @@ def _patch_findings(
                 chainage_m=0.5 * (c_a + c_b),
                 dominant_wavelength_m=lam,
                 band=band.name if band is not None else None,
-                peak_to_peak_um=ptp_m * _M_TO_UM,
-                rms_um=rms_m * _M_TO_UM,
+                peak_to_peak_um=ptp_m * M_TO_UM,
+                rms_um=rms_m * M_TO_UM,
                 depth_um=None,
                 length_m=x_b - x_a,
                 severity=sev,
@@ -870,9 +782,9 @@ def wheel_findings(
             chainage_m=0.5 * (ca + cb),
             dominant_wavelength_m=lam,
             band=settings.bands[bi].name if bi is not None else None,
-            peak_to_peak_um=None if ptp is None else ptp * _M_TO_UM,
-            rms_um=math.sqrt(p_total) * _M_TO_UM if spectral else None,
-            depth_um=None if depth is None else depth * _M_TO_UM,
+            peak_to_peak_um=None if ptp is None else ptp * M_TO_UM,
+            rms_um=math.sqrt(p_total) * M_TO_UM if spectral else None,
+            depth_um=None if depth is None else depth * M_TO_UM,
             length_m=grid.x(b) - grid.x(a),
             severity=sev,
             path_start_m=grid.x(a),

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from corrmeas.analysis.bands import DEFAULT_BANDS, Band
+from corrmeas.analysis.model import DEFAULT_BANDS, Band
 from corrmeas.errors import ConfigError
 
 #: Grassie et al. (JSV 1999) RMS criteria per default band, m: 10–30, 30–100,

@@ -682,7 +682,7 @@ def band_levels_rows(spectra: SectionSpectra, bands: ThirdOctaveBands) -> FloatA
     return level_db(np.maximum(spectra.power_between(bands.lo_per_m, bands.hi_per_m), 0.0))
 
 
-def _interpolate_line(d: FloatArray, i: int, n_lines: int, dk: float, k_i: float) -> float:
+def interpolate_line(d: FloatArray, i: int, n_lines: int, dk: float, k_i: float) -> float:
     """:func:`interpolate_peak` on a (possibly truncated) density row of ``n_lines`` lines."""
     if i <= 0 or i >= n_lines - 1:
         return k_i
@@ -706,5 +706,5 @@ def dominant_wavenumber_rows(spectra: SectionSpectra, k_lo: float, k_hi: float) 
     s0, s1 = int(sel[0]), int(sel[-1]) + 1  # k is increasing: sel is a range
     best = s0 + np.argmax(k[s0:s1] * d[:, s0:s1], axis=1)
     for r, i in enumerate(best.tolist()):
-        out[r] = _interpolate_line(d[r], i, g.n_lines, g.dk_per_m, float(k[i]))
+        out[r] = interpolate_line(d[r], i, g.n_lines, g.dk_per_m, float(k[i]))
     return out

@@ -8,13 +8,10 @@ their values bit for bit.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from corrmeas.analysis.findings import Envelope
+from corrmeas.analysis.model import Envelope
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -21,35 +21,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from corrmeas.argtypes import non_negative, positive
 from corrmeas.errors import EXIT_OK, ConfigError
-
-
-def positive(name: str) -> Any:
-    """argparse type: a finite number > 0 (the error names the option)."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v) or v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
-        return v
-
-    return parse
-
-
-def _non_negative(name: str) -> Any:
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v) or v < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
-        return v
-
-    return parse
-
 
 # --------------------------------------------------------------------------- roughness
 
@@ -187,7 +160,7 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="acceptance criteria: grassie-rms (default), grassie-ptp or a TOML file")
     p.add_argument("--stretch-m", type=positive("--stretch-m"), metavar="M",
                    help="assessment stretch length, m (default: the criteria's, 100)")
-    p.add_argument("--gap-m", type=_non_negative("--gap-m"), default=10.0, metavar="M",
+    p.add_argument("--gap-m", type=non_negative("--gap-m"), default=10.0, metavar="M",
                    help="merge grinding rows closer than this, m (10)")
     p.add_argument("--segment-m", type=positive("--segment-m"), default=1.0, metavar="M",
                    help="EN 15610 Method A segment for the HTML spectrum, m (1)")

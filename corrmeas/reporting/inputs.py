@@ -291,17 +291,23 @@ def read_report(path: str | Path) -> RunReport:
         raise ConfigError(f"cannot read report {p}: {err.strerror or err}") from err
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise LogFormatError(f"{p}: not a JSON report: {err}") from err
+    return report_from_dict(data, str(p))
+
+
+def report_from_dict(data: Any, where: str) -> RunReport:
+    """Check a report already in memory (as :func:`read_report` reads it from a file, or
+    :attr:`corrmeas.offline.ReplayResult.report`); ``where`` names it in errors."""
     if not isinstance(data, dict) or not isinstance(data.get("findings"), list):
-        raise LogFormatError(f"{p}: not a corrmeas report (no \"findings\" list)")
+        raise LogFormatError(f"{where}: not a corrmeas report (no \"findings\" list)")
     summary = data.get("summary", {})
     if not isinstance(summary, dict):
-        raise LogFormatError(f"{p}: \"summary\" must be an object")
+        raise LogFormatError(f"{where}: \"summary\" must be an object")
     findings = []
     for i, f in enumerate(data["findings"]):
         if not isinstance(f, dict):
-            raise LogFormatError(f"{p}: findings[{i}] is not an object")
-        findings.append(ReportFinding.from_dict(f, f"{p}: findings[{i}]"))
-    return RunReport(str(p), tuple(findings), summary)
+            raise LogFormatError(f"{where}: findings[{i}] is not an object")
+        findings.append(ReportFinding.from_dict(f, f"{where}: findings[{i}]"))
+    return RunReport(where, tuple(findings), summary)
 
 
 def resolve_run(run: str, profile: str | None) -> tuple[Path | None, Path | None]:

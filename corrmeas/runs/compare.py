@@ -3,7 +3,7 @@ or fixed frequency): parsers, run inputs and entry points.
 
 Wired into :mod:`corrmeas.cli` with::
 
-    from corrmeas.reporting.compare import add_compare_parser, add_diagnose_parser
+    from corrmeas.runs.compare import add_compare_parser, add_diagnose_parser
     add_compare_parser(sub)
     add_diagnose_parser(sub)
 
@@ -36,8 +36,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from corrmeas.argtypes import positive
 from corrmeas.errors import EXIT_DAMAGED, EXIT_OK, ConfigError, LogFormatError
-from corrmeas.reporting.cli import positive
 
 _UM = 1e6
 
@@ -111,33 +111,24 @@ def _read_profile(path: Path, into: RunInputs) -> None:
 
 
 def replay_mcap(path: Path, into: RunInputs) -> None:
-    """Replay a recorded MCAP run in-process: its report and profile into ``into``."""
-    from corrmeas.config import parse_config
-    from corrmeas.errors import DamagedLogError
-    from corrmeas.protocol.dbc import DBC_SHA256
-    from corrmeas.session import Outputs, Session
+    """Replay a recorded MCAP run in-process (:func:`corrmeas.offline.replay`): its report
+    and profile into ``into``."""
+    from corrmeas.offline import replay
+    from corrmeas.reporting.inputs import report_from_dict
     from corrmeas.sources.files import open_recording
 
     rec = open_recording(path)
     if not rec.config_toml:
         raise ConfigError(f"{path}: the run carries no configuration; replay it with "
                           "`corrmeas replay --vehicle` and give the report and profile")
-    if rec.dbc_sha256 is not None and rec.dbc_sha256 != DBC_SHA256:
-        raise ConfigError(f"{path}: recorded with a different DBC (sha256 "
-                          f"{rec.dbc_sha256[:12]}…, this version decodes {DBC_SHA256[:12]}…)")
-    cfg = parse_config(rec.config_toml, where=f"{path} (embedded configuration)")
-    into.start_time_ns = _mcap_start_ns(path)
+    into.start_time_ns = rec.start_time_ns
     with tempfile.TemporaryDirectory(prefix="corrmeas-") as tmp:
-        rep, prof = Path(tmp) / "run.report.json", Path(tmp) / "run.parquet"
-        session = Session(cfg, Outputs(report=rep, profile=prof), source=str(path))
-        try:
-            for batch in rec.batches():
-                session.feed(batch)
-        except DamagedLogError as err:
-            into.damage = str(err)
-        session.close(damage=into.damage)
-        _read_report(rep, into)
-        if session.profile is not None and session.profile.points:
+        prof = Path(tmp) / "run.parquet"
+        result = replay(rec, profile=prof, batch_frames=None)
+        into.damage = result.damage
+        into.report = report_from_dict(result.report, f"{path} (replayed)")
+        into.raw_report = result.report
+        if result.profile_points:
             _read_profile(prof, into)
     into.sources = [f"replayed {path}"]
 
@@ -255,7 +246,7 @@ def add_diagnose_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def _observations(runs: list[RunInputs], settings: Any, split: bool) -> list[Any]:
-    from corrmeas.analysis.diagnosis import Observation, split_patch
+    from corrmeas.runs.diagnosis import Observation, split_patch
 
     obs = []
     for k, r in enumerate(runs):
@@ -272,7 +263,7 @@ def _observations(runs: list[RunInputs], settings: Any, split: bool) -> list[Any
 
 
 def _wheel_defects(runs: list[RunInputs]) -> list[Any]:
-    from corrmeas.analysis.diagnosis import WheelDefect
+    from corrmeas.runs.diagnosis import WheelDefect
 
     out = []
     for k, r in enumerate(runs):
@@ -301,7 +292,7 @@ def _sleeper_passing(runs: list[RunInputs]) -> list[dict[str, Any]]:
 
 
 def diagnosis_dict(d: Any) -> dict[str, Any]:
-    """A :class:`~corrmeas.analysis.diagnosis.Diagnosis` as a JSON-ready dict (SI, ``*_um``)."""
+    """A :class:`~corrmeas.runs.diagnosis.Diagnosis` as a JSON-ready dict (SI, ``*_um``)."""
     out = asdict(d)
     out["observations"] = [asdict(o) | {"frequency_hz": o.frequency_hz}
                            for o in d.observations]
@@ -313,7 +304,7 @@ def diagnosis_dict(d: Any) -> dict[str, Any]:
 def diagnose_main(args: argparse.Namespace, out: TextIO | None = None,
                   err: TextIO | None = None) -> int:
     """Run ``corrmeas diagnose``."""
-    from corrmeas.analysis.diagnosis import DiagnosisSettings, diagnose
+    from corrmeas.runs.diagnosis import DiagnosisSettings, diagnose
 
     out = out or sys.stdout
     err = err or sys.stderr
@@ -462,7 +453,7 @@ class CompareResult:
 def compare_runs(runs: list[RunInputs], times_ns: list[int], settings: Any,
                  traffic: Any) -> CompareResult:
     """Align, measure the stretches and follow the patches (no I/O)."""
-    from corrmeas.analysis.trends import (
+    from corrmeas.runs.trends import (
         Alignment,
         PatchObservation,
         align,
@@ -502,7 +493,7 @@ def compare_runs(runs: list[RunInputs], times_ns: list[int], settings: Any,
 def compare_main(args: argparse.Namespace, out: TextIO | None = None,
                  err: TextIO | None = None) -> int:
     """Run ``corrmeas compare``."""
-    from corrmeas.analysis.trends import Traffic, TrendSettings
+    from corrmeas.runs.trends import Traffic, TrendSettings
 
     out = out or sys.stdout
     err = err or sys.stderr
@@ -539,7 +530,7 @@ def compare_main(args: argparse.Namespace, out: TextIO | None = None,
 
 
 def _rates(rate_ms: float, traffic: Any) -> tuple[float, float, float]:
-    from corrmeas.analysis.trends import MONTH_S
+    from corrmeas.runs.trends import MONTH_S
 
     return (rate_ms * MONTH_S * _UM, traffic.per_million_axles(rate_ms) * _UM,
             traffic.per_mgt(rate_ms) * _UM)

@@ -14,7 +14,7 @@ whatever the odometer start (or a misstated start chainage) got wrong. This modu
   correlation;
 * measures, per **stretch** of the reference frame, each band's median moving
   peak-to-peak and RMS (the analysis' own band filters and windows, via
-  :func:`corrmeas.standards.acceptance.band_traces`) in every run, and
+  :func:`corrmeas.analysis.bands.band_traces`) in every run, and
 * fits the **growth rate** of each value against the run times (least squares;
   for two runs the difference over the time between them), in m/s at the
   interface (reports convert to µm per month and per million axle passages).
@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from corrmeas.analysis.bands import bandpass_kernel, filter_signal
+from corrmeas.analysis.bands import band_traces, bandpass_kernel, filter_signal
 from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.errors import ConfigError
@@ -277,7 +277,6 @@ def stretch_values(
     settings: TrendSettings | None = None,
 ) -> StretchValues:
     """Band values of ``profile`` (chainage corrected by ``offset_m``) per stretch."""
-    from corrmeas.standards.acceptance import band_traces
 
     s = settings or TrendSettings()
     trace = band_traces(profile, s.analysis)

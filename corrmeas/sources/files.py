@@ -18,7 +18,7 @@ from typing import IO, Any
 import numpy as np
 
 from corrmeas.errors import DamagedLogError, LogFormatError
-from corrmeas.protocol.logformat import frames_from_messages, read_run
+from corrmeas.protocol.logformat import Run, frames_from_messages, read_run
 
 CAN_LOG_SUFFIXES = (".blf", ".asc", ".log", ".log.gz", ".asc.gz")
 
@@ -38,6 +38,8 @@ class Recording:
         The DBC the run was recorded with (MCAP runs).
     duration_s : float or None
         Span of the frame timestamps, when the file's summary tells it.
+    start_time_ns : int or None
+        When the run started (MCAP runs: their ``corrmeas.run`` metadata), ns since 1970.
     """
 
     path: Path
@@ -45,12 +47,14 @@ class Recording:
     config_toml: str | None = None
     dbc_sha256: str | None = None
     duration_s: float | None = None
+    start_time_ns: int | None = None
     batch_frames: int = 2000
+    run: Run | None = None  # the MCAP run, opened once (its header read once)
 
     def batches(self) -> Iterator[np.ndarray]:
         """Frame batches in file order (raises DamagedLogError after the last good one)."""
-        if self.kind == "mcap":
-            yield from read_run(self.path)
+        if self.run is not None:
+            yield from self.run
         else:
             yield from _can_log_batches(self.path, self.batch_frames)
 
@@ -77,7 +81,8 @@ def open_recording(path: str | os.PathLike[str]) -> Recording:
     name = p.name.lower()
     if name.endswith(".mcap"):
         run = read_run(p)  # raises LogFormatError for a file that is not a run
-        return Recording(p, "mcap", run.info.config_toml, run.info.dbc_sha256, _mcap_duration(p))
+        return Recording(p, "mcap", run.info.config_toml, run.info.dbc_sha256, _mcap_duration(p),
+                         int(run.info.start_time_ns), run=run)
     for suffix in CAN_LOG_SUFFIXES:
         if name.endswith(suffix):
             return Recording(p, suffix.lstrip(".").removesuffix(".gz"))

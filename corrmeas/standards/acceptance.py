@@ -30,7 +30,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from corrmeas.analysis.bands import DEFAULT_BANDS, BandTrace, band_kernels, windowed_stats
+from corrmeas.analysis.bands import BandTrace, band_traces
+from corrmeas.analysis.model import DEFAULT_BANDS, SQRT8
 from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.settings import GRASSIE_RMS_M, AnalysisSettings
 from corrmeas.errors import ConfigError
@@ -41,7 +42,6 @@ BoolArray = NDArray[np.bool_]
 Metric = Literal["rms", "ptp"]
 Status = Literal["pass", "fail", "no-data"]
 _METRICS: tuple[Metric, ...] = ("rms", "ptp")
-_SINE_PTP_PER_RMS = 2.0 * math.sqrt(2.0)
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,7 @@ GRASSIE_RMS = AcceptanceCriteria(
 GRASSIE_PTP = AcceptanceCriteria(
     "grassie-ptp",
     tuple(
-        BandLimit(b, "ptp", _SINE_PTP_PER_RMS * r)
+        BandLimit(b, "ptp", SQRT8 * r)
         for b, r in zip(_BAND_NAMES, GRASSIE_RMS_M, strict=True)
     ),
 )
@@ -249,55 +249,6 @@ def load_criteria(spec: str | Path | None) -> AcceptanceCriteria:
 
 
 # --------------------------------------------------------------------------- traces
-
-
-def band_traces(
-    profile: Profile,
-    settings: AnalysisSettings | None = None,
-    *,
-    block_m: float = 100.0,
-) -> BandTrace:
-    """Moving p-p and RMS of each band every ``settings.output_step_m`` (0.1 m).
-
-    The same filters and windows as :class:`corrmeas.analysis.Analyzer` (it wraps
-    :func:`~corrmeas.analysis.bands.windowed_stats`), without the spectra and
-    findings. Output points sit on grid indices that are multiples of the step
-    (counted from path distance 0); a point is invalid (NaN) where its filter or
-    window touches a gap or the ends of the data. Processed in blocks of
-    ``block_m`` with the kernel and window as context (memory stays bounded; the
-    result does not depend on it).
-    """
-    s = settings or AnalysisSettings()
-    dx = profile.dx_m
-    step = round(s.output_step_m / dx)
-    if step < 1 or abs(step * dx - s.output_step_m) > 1e-6 * s.output_step_m:
-        raise ConfigError(f"output_step_m={s.output_step_m} is not a multiple of dx_m={dx}")
-    kernels = band_kernels(s, dx)
-    halves = tuple(round(0.5 * b.window_m / dx) for b in s.bands)
-    margin = max(k.size // 2 + w for k, w in zip(kernels, halves, strict=True)) + 1
-    n = profile.n_samples
-    i0 = round(profile.x0_m / dx)
-    first = (-i0) % step
-    centres_all = np.arange(first, n, step, dtype=np.intp)
-    nb = len(s.bands)
-    ptp = np.full((nb, centres_all.size), np.nan)
-    rms = np.full((nb, centres_all.size), np.nan)
-    ok = np.zeros((nb, centres_all.size), dtype=bool)
-    h = profile.height_m
-    v = profile.usable
-    per_block = max(1, round(block_m / (step * dx)))
-    for j0 in range(0, centres_all.size, per_block):
-        g = centres_all[j0 : j0 + per_block]
-        lo = max(int(g[0]) - margin, 0)
-        hi = min(int(g[-1]) + margin + 1, n)
-        for b, (kern, w) in enumerate(zip(kernels, halves, strict=True)):
-            p, r, o = windowed_stats(h[lo:hi], v[lo:hi], kern, w, g - lo)
-            sl = slice(j0, j0 + g.size)
-            ptp[b, sl] = np.where(o, p, np.nan)
-            rms[b, sl] = np.where(o, r, np.nan)
-            ok[b, sl] = o
-    x = profile.x0_m + dx * centres_all.astype(np.float64)
-    return BandTrace(profile.rail, s.bands, x, profile.chainage_at(x), ptp, rms, ok)
 
 
 # --------------------------------------------------------------------------- verdicts
