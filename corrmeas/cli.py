@@ -294,16 +294,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--unsprung-mass",
         type=positive_float("--unsprung-mass"),
         default=350.0,
-        help="unsprung mass per wheel M_w in kg (350, the seed's Fig. 16)",
+        help="unsprung mass per wheel M_w in kg (350, Esveld (1997), Fig. 16)",
     )
     t.add_argument(
         "--k-hertz",
         type=positive_float("--k-hertz"),
         default=1.4e9,
-        help="linearised Hertz stiffness k_H in N/m (1.4e9, the seed's Fig. 16)",
+        help="linearised Hertz stiffness k_H in N/m (1.4e9, Esveld (1997), Fig. 16)",
     )
     t.add_argument("--csv", metavar="PATH", help="write the table as CSV instead of printing it")
-    t.add_argument("--plot", metavar="PATH", help="draw the seed's Fig. 23 to a PNG")
+    t.add_argument("--plot", metavar="PATH", help="draw Esveld (1997), Fig. 23 to a PNG")
     t.set_defaults(func=_cmd_transfer)
 
     h = sub.add_parser(

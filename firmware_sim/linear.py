@@ -22,7 +22,7 @@ multiplied by a raised-cosine taper above 0.8·Nyquist (so that its impulse resp
 decays fast on both sides), shifted by ``LEAD`` samples to take in the small
 non-causal part, cut where the tail has decayed below 10⁻⁵ of the peak, and the
 cut end tapered. The wheel/track resonance (60–80 Hz, lightly damped on slab
-track) sets the length: 0.1 s on the seed's ballasted track, about 0.4 s on Nikex
+track) sets the length: 0.1 s on Esveld's (1997) ballasted track, about 0.4 s on Nikex
 and embedded rail. The whole product reproduces A(f) within about 0.2 % from 1 Hz
 to 0.4·fs (:attr:`LinearDesign.max_rel_error`, tested).
 

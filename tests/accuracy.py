@@ -221,7 +221,7 @@ DIP_CASES = [
 ]
 SMOOTH_CASES = [Case("smooth", 60, seed=31), Case("smooth", 100, seed=32)]
 
-# the urban track types of the seed's section 2 besides ballasted track: paved-in block
+# the urban track types of Esveld (1997), section 2 besides ballasted track: paved-in block
 # rail (Nikex) and embedded rail, each simulated and measured with its own model. The
 # benchmark runs every case on them; the tests a subset across speeds and wavelengths
 URBAN_TRACKS = ("nikex", "embedded-rail")

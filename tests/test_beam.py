@@ -19,7 +19,7 @@ def test_single_beam_natural_wavelength_at_1500_hz():
 
 
 def test_single_beam_matches_seed_closed_form_2_31():
-    """Modulus and phase of 1/(8EIβ³) equal the seed's eqs. 2.31–2.32."""
+    """Modulus and phase of 1/(8EIβ³) equal Esveld (1997), eqs. 2.31–2.32."""
     b = SEED.single
     fn = b.resonance_hz()
     zeta = b.c / (2 * np.sqrt(b.k * b.m))

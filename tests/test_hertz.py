@@ -26,7 +26,7 @@ def test_linearisation_is_the_derivative_of_the_contact_law():
 
 def test_static_compression_is_tens_of_micrometres():
     y0 = hertz.static_compression(hertz.hertz_constant(1.0), LOAD_7_5_T)
-    # k_H = 3/2 F / y, so y = 1.5·F/k_H ≈ 79 µm for the seed's case
+    # k_H = 3/2 F / y, so y = 1.5·F/k_H ≈ 79 µm for Esveld's case
     assert y0 == pytest.approx(1.5 * LOAD_7_5_T / 1.4e9, rel=0.01)
 
 

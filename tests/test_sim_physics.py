@@ -1,6 +1,6 @@
 """The simulator's physics tier: discrete-support track and non-linear Hertz wheel.
 
-Each test asserts a number against the seed's continuous models (Esveld 1997,
+Each test asserts a number against Esveld's continuous models (Esveld 1997,
 eqs. 2.35–2.41, 2.53) or against a physical limit; the whole file runs in well
 under a minute (the JIT compiles once, then is cached on disk).
 """
@@ -39,7 +39,7 @@ TRACK = DiscreteTrack.from_track_model(SEED)
 M_W = 350.0
 Q = 7500.0 * STANDARD_GRAVITY
 C_H = hertz_constant(1.0, "new")
-K_H = linearised_stiffness(C_H, Q)  # 1.4e9 N/m, the seed's value
+K_H = linearised_stiffness(C_H, Q)  # 1.4e9 N/m, Esveld's value
 FS = 25600.0
 BAND = np.geomspace(80.0, 800.0, 300)
 

@@ -18,7 +18,7 @@ and the point receptance under a load Q at x = 0 (2.25–2.28)::
 β is the principal complex fourth root. For a passive foundation
 (c ≥ 0) arg k* ∈ [0, π], so arg β ∈ [0, π/4] and the decaying solution
 ``w ∝ exp(−β(1±i)x)`` of the boundary conditions (2.19–2.21) exists; the phase of
-H_r lies in [−3π/4, 0] and tends to −3π/4 at high frequency, as the seed states.
+H_r lies in [−3π/4, 0] and tends to −3π/4 at high frequency, as Esveld (1997) states.
 The static value is H_r(0) = L³/(8EI) with L = 1/β(0) = (4EI/k)^(1/4) (2.33).
 The natural wavelength is λ_n = |2π/β| (2.34).
 
@@ -37,7 +37,7 @@ k_t, and (2.35) holds with::
 
     β⁴ = (k_t − m1·ω²) / (4·EI)
 
-This is the form we use. The seed's printed (2.36), ``β⁴ = (k_t² − 4π²f²m1)/(16EI)``,
+This is the form we use. Esveld's (1997) printed (2.36), ``β⁴ = (k_t² − 4π²f²m1)/(16EI)``,
 is dimensionally inconsistent (k_t² has units N²/m⁴, m1·ω² has N/m²) and does
 not reduce to the single beam when the sleeper layer is made rigid; the form
 above does (B → ∞ gives k_t → A) and its static limit is the series stiffness

@@ -1,6 +1,6 @@
 """Track identification from a hammer test (Esveld 1997, section 3.6, Figs. 29–31).
 
-The seed's embedded-rail test: a 0.5 m piece of rail embedded in Corkelast is
+Esveld's embedded-rail test: a 0.5 m piece of rail embedded in Corkelast is
 struck with a heavy excitation hammer; the hammer force and the rail
 acceleration near the loading point are recorded for five hits (Fig. 29). From
 these the auto spectra and the inertance function with its coherence are
@@ -19,7 +19,7 @@ The chain here is the same:
        H1(f) = Σ conj(F_i)·A_i / Σ |F_i|²
        γ²(f) = |Σ conj(F_i)·A_i|² / (Σ |F_i|² · Σ |A_i|²)      (sums over hits i)
 
-3. :func:`fit_sdof` — least-squares fit of the SDOF inertance (seed eq. 2.3
+3. :func:`fit_sdof` — least-squares fit of the SDOF inertance (Esveld (1997) eq. 2.3
    with the receptance of eqs. 2.4–2.5 times −ω²)::
 
        A(ω)/F(ω) = −ω² / (k − m·ω² + i·c·ω)
@@ -33,15 +33,15 @@ and made the shipped data set ``corrmeas/data/hammer-embedded-rail.csv``
 
 Parameters of the embedded-rail data set
 ----------------------------------------
-The seed gives only the resonance, about 180 Hz (Fig. 30). The other values are
+Esveld (1997) gives only the resonance, about 180 Hz (Fig. 30). The other values are
 chosen to be physically plausible and are documented here:
 
 * stiffness k = 50 MN/m for the 0.5 m piece (100 MN/m per metre of rail, a
-  plausible support stiffness for a resiliently embedded rail; the seed gives
+  plausible support stiffness for a resiliently embedded rail; Esveld (1997) gives
   no value);
 * mass m = k / (2π·180 Hz)² = 39.1 kg: 0.5 m of grooved rail (about 30 kg)
   plus the co-vibrating Corkelast and the accelerometer mounts;
-* damping ratio ζ = 0.12: Corkelast is well damped (ζ ≈ 0.1–0.2); the seed's
+* damping ratio ζ = 0.12: Corkelast is well damped (ζ ≈ 0.1–0.2); Esveld's (1997)
   inertance peak is broad;
 * hammer: half-sine pulses of 1.0 ms ± 15 % (the tip hardness; the force
   spectrum covers 0–1 kHz and has its first zero near 1.5 kHz, cf. the force
@@ -87,7 +87,7 @@ __all__ = [
     "synthesize_hammer_test",
 ]
 
-#: Resonance of the seed's embedded-rail test, Hz (Fig. 30).
+#: Resonance of Esveld's embedded-rail test, Hz (Fig. 30).
 ERC_F_N_HZ = 180.0
 #: Damping ratio chosen for the Corkelast embedding (dimensionless).
 ERC_DAMPING_RATIO = 0.12
@@ -139,7 +139,7 @@ def _readonly_2d(name: str, value: ArrayLike) -> NDArray[np.float64]:
 
 @dataclass(frozen=True)
 class HammerTest:
-    """Force and acceleration records of a hammer test (seed Fig. 29).
+    """Force and acceleration records of a hammer test (Esveld (1997) Fig. 29).
 
     Every hit is one row, sampled on a common time axis starting at 0 s.
 
@@ -366,7 +366,7 @@ def load_hammer_test(path: str | PathLike[str]) -> HammerTest:
 
 @dataclass(frozen=True)
 class InertanceEstimate:
-    """H1 inertance estimate with coherence and auto spectra (seed Fig. 30).
+    """H1 inertance estimate with coherence and auto spectra (Esveld (1997) Fig. 30).
 
     Attributes
     ----------
@@ -417,7 +417,7 @@ def inertance_h1(
 ) -> InertanceEstimate:
     """H1 inertance estimate, coherence and auto spectra of a hammer test.
 
-    Implements the analysis of seed Fig. 30. Per hit, with the pulse onset t_0
+    Implements the analysis of Esveld (1997) Fig. 30. Per hit, with the pulse onset t_0
     found as the last sample before the force peak below 5 % of it:
 
     * **force window** (force channel only): a Tukey window
@@ -536,14 +536,14 @@ def inertance_h1(
 
 @dataclass(frozen=True)
 class SdofFit:
-    """Single-degree-of-freedom parameters fitted to an inertance (seed Fig. 31).
+    """Single-degree-of-freedom parameters fitted to an inertance (Esveld (1997) Fig. 31).
 
     Attributes
     ----------
     f_n_hz : float
         Undamped natural frequency sqrt(k/m)/2π, Hz.
     damping_ratio : float
-        ζ = c / (2·sqrt(k·m)) (seed eq. 2.6), with the exponential window's
+        ζ = c / (2·sqrt(k·m)) (Esveld (1997) eq. 2.6), with the exponential window's
         added damping removed.
     stiffness_n_per_m : float
         k, N/m.
@@ -635,7 +635,7 @@ def fit_sdof(
     *,
     exp_window: float | None = None,
 ) -> SdofFit:
-    """Fit the SDOF inertance −ω²/(k − m·ω² + i·c·ω) to a measured one (seed Fig. 31).
+    """Fit the SDOF inertance −ω²/(k − m·ω² + i·c·ω) to a measured one (Esveld (1997) Fig. 31).
 
     :func:`scipy.optimize.least_squares` minimises the complex misfit
     (real and imaginary parts), each frequency weighted by its coherence, over
@@ -814,7 +814,7 @@ def synthesize_hammer_test(
     pretrigger_s: float = 0.01,
     oversample: int = 8,
 ) -> HammerTest:
-    """Simulate a hammer test on an SDOF track in the time domain (seed Fig. 29).
+    """Simulate a hammer test on an SDOF track in the time domain (Esveld (1997) Fig. 29).
 
     Independent of the frequency-domain model: each hit is a half-sine force
     pulse ``F(t) = F̂·sin(π·(t − t_0)/T)`` for ``t_0 ≤ t ≤ t_0 + T``, and the
@@ -832,7 +832,7 @@ def synthesize_hammer_test(
     Parameters
     ----------
     f_n_hz : float
-        Undamped natural frequency, Hz (seed Fig. 30: about 180 Hz).
+        Undamped natural frequency, Hz (Esveld (1997) Fig. 30: about 180 Hz).
     damping_ratio : float
         ζ, 0 < ζ < 1.
     stiffness_n_per_m : float

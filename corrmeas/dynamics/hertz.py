@@ -6,18 +6,18 @@ Non-linear contact law (2.40) and its linearisation about the static load (2.41)
     k_H = dF/dy = 3/2 · C_H^(2/3) · F^(1/3)
 
 The Hertz constant C_H (N/m^(3/2)) depends on the wheel radius and on the
-wheel profile. Following Jenkins et al. (1974), the seed's reference [15], the
+wheel profile. Following Jenkins et al. (1974), Esveld's reference [15], the
 compression is written ``y = G · F^(2/3)`` with a flexibility coefficient
 ``G = G0 · R^p`` (R wheel radius in m), so that ``C_H = G^(-3/2)`` and
 ``k_H = 3/2 · F^(1/3) / G``. We keep Jenkins's radius exponents
 (p = −0.115 for new, coned wheels; p = −0.149 for worn wheels) and calibrate
-``G0`` so that a 1 m wheel under a 7.5 t static wheel load gives the values the
-seed quotes: k_H = 1.4·10⁹ N/m for new and 1.6·10⁹ N/m for worn ("old") wheels.
+``G0`` so that a 1 m wheel under a 7.5 t static wheel load gives the values
+Esveld (1997) quotes: k_H = 1.4·10⁹ N/m for new and 1.6·10⁹ N/m for worn ("old") wheels.
 
 Note: Jenkins's coefficients as usually quoted (G0 = 3.86·10⁻⁸ new, 4.57·10⁻⁸
 worn, m/N^(2/3)) give 1.50·10⁹ and 1.24·10⁹ N/m for that case, i.e. the worn
-wheel *softer*; the seed reports it stiffer (a worn, more conformal profile has
-a larger contact patch). We follow the seed, which this project is built on.
+wheel *softer*; Esveld (1997) reports it stiffer (a worn, more conformal profile has
+a larger contact patch). We follow Esveld (1997), which this project is built on.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ WheelState = Literal["new", "worn"]
 
 STANDARD_GRAVITY = 9.80665  # m/s²
 
-# Calibration point quoted by the seed (section 3.5.1).
+# Calibration point quoted by Esveld (1997) (section 3.5.1).
 _REF_DIAMETER_M = 1.0
 _REF_LOAD_N = 7500.0 * STANDARD_GRAVITY
 SEED_K_HERTZ = {"new": 1.4e9, "worn": 1.6e9}  # N/m

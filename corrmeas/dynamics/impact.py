@@ -1,12 +1,12 @@
 """Wheel/rail impact forces P1 and P2 at a dipped joint or weld (Esveld 1997, 3.3).
 
-Symbols (the seed's list, with the units and meanings used here):
+Symbols (Esveld's list, with the units and meanings used here):
 
 =======  ================================================================
 2α       total dip angle, rad (sum of the slopes on either side of the dip)
 Q_st     static wheel load, N
 m_u      vehicle unsprung mass per wheel, kg
-m_t      effective track mass under one wheel, kg (the seed's list says
+m_t      effective track mass under one wheel, kg (Esveld's list says
          "rail mass per unit length"; in P2 it is an effective *lumped*
          mass, as in Jenkins et al. 1974)
 m_e      effective track (rail) mass taking part in the P1 impact, kg

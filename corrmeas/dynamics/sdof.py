@@ -5,20 +5,20 @@ Equation of motion (2.3)::
     m·ẍ + c·ẋ + k·x = F(t)
 
 Conventions used throughout :mod:`corrmeas.dynamics`: harmonic quantities are
-written ``x(t) = X·exp(i·ω·t)`` with ω = 2πf (the seed's eq. 2.17/2.22
+written ``x(t) = X·exp(i·ω·t)`` with ω = 2πf (Esveld (1997), eq. 2.17/2.22
 convention) and the Fourier transform is ``X(ω) = ∫ x(t)·exp(−i·ω·t) dt``.
 With these, the receptance (transfer function from force to displacement) is::
 
     H(ω) = 1 / (k − m·ω² + i·c·ω)                      (complex form of 2.4–2.5)
 
-whose modulus is the seed's eq. 2.5, ``(1/k) / sqrt((1 − Ω²/ω_n²)² + (2ζΩ/ω_n)²)``,
+whose modulus is Esveld (1997), eq. 2.5, ``(1/k) / sqrt((1 − Ω²/ω_n²)² + (2ζΩ/ω_n)²)``,
 with the damping ratio ζ = c / c_cr (2.6) and c_cr = 2·sqrt(k·m) = 2·m·ω_n (2.7).
 
 The unit impulse response (2.9) for an under-damped system (ζ < 1) is::
 
     h(t) = exp(−ζ·ω_n·t) / (m·ω_d) · sin(ω_d·t),   ω_d = ω_n·sqrt(1 − ζ²),  t ≥ 0
 
-(the seed prints ``e^{w(t−τ)}``; the exponent is −ζ·ω_n·(t−τ)), zero for t < 0,
+(Esveld (1997) prints ``e^{w(t−τ)}``; the exponent is −ζ·ω_n·(t−τ)), zero for t < 0,
 and H is the Fourier transform of h (2.11, 2.12).
 """
 
@@ -69,7 +69,7 @@ def receptance(f: ArrayLike, m: float, c: float, k: float) -> NDArray[np.complex
 
 
 def receptance_modulus_seed(f: ArrayLike, m: float, c: float, k: float) -> NDArray[np.float64]:
-    """The seed's real-valued form of |H| (eq. 2.5), for cross-checking :func:`receptance`."""
+    """Esveld's real-valued form of |H| (eq. 2.5), for cross-checking :func:`receptance`."""
     fa = frequencies(f)
     wn = 2.0 * np.pi * natural_frequency_hz(m, k)
     zeta = damping_ratio(m, c, k)

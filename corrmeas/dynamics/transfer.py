@@ -8,7 +8,7 @@ y_w and acceleration ÿ_w, the rail deflection y_r and the rail geometry y_g
 force F (compression of the Hertz spring) is positive when it pushes the wheel
 up and the rail down.
 
-Derivation (eqs. 2.42–2.53 with the signs the seed drops)
+Derivation (eqs. 2.42–2.53 with the signs Esveld (1997) drops)
 ---------------------------------------------------------
 The rail surface under the wheel is at y_r + y_g; the dynamic compression of
 the linearised Hertz spring is therefore (cf. 2.45)::
@@ -16,7 +16,7 @@ the linearised Hertz spring is therefore (cf. 2.45)::
     F = k_H·(y_g + y_r − y_w)
 
 Newton for the wheel (2.42), M_w·ÿ_w = F, gives with y = Y·exp(iωt)
-``Y_w = −F/(M_w·ω²) = −H_w·F`` where H_w = 1/(M_w·ω²) (2.44, the seed's
+``Y_w = −F/(M_w·ω²) = −H_w·F`` where H_w = 1/(M_w·ω²) (2.44, Esveld's (1997)
 magnitude). The rail is pushed *down* by F: ``Y_r = −H_r·F`` with H_r the
 rail's point receptance (2.25/2.35). Substituting in the contact law::
 
@@ -27,7 +27,7 @@ and with F = M_w·Ÿ_w::
     Y_g = −M_w·[H_w − H_r − 1/k_H]·Ÿ_w = −H_ÿ·Ÿ_w                   (2.52, signed)
     H_ÿ = M_w·[H_w − H_r − 1/k_H]                                   (2.53)
 
-The seed writes Y_g = +H_ÿ·Ÿ_w; the magnitude is the same, the sign is not.
+Esveld (1997) writes Y_g = +H_ÿ·Ÿ_w; the magnitude is the same, the sign is not.
 Check: at low frequency H_ÿ → M_w·H_w = 1/ω², so Ÿ_w = −ω²·Y_g — the wheel
 follows the geometry, as it must. :attr:`AxleboxTransfer.geometry_per_acceleration`
 is the signed factor −H_ÿ that the measurement multiplies the acceleration
@@ -35,7 +35,7 @@ spectrum by.
 
 The three contributions, each in m per (m/s²)
 ---------------------------------------------
-wheel ``M_w·H_w = 1/ω²``; rail ``M_w·H_r``; Hertz ``M_w/k_H``. The seed's
+wheel ``M_w·H_w = 1/ω²``; rail ``M_w·H_r``; Hertz ``M_w/k_H``. Esveld's (1997)
 Fig. 23 plots their moduli with the modulus of H_ÿ.
 """
 

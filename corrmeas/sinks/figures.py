@@ -10,7 +10,7 @@ from corrmeas.dynamics.transfer import AxleboxTransfer
 
 
 def plot_transfer(path: Path, t: AxleboxTransfer, title: str) -> None:
-    """The seed's Fig. 23: moduli of the three contributions of H_ÿ and of H_ÿ, log-log."""
+    """Esveld (1997), Fig. 23: moduli of the three contributions of H_ÿ and of H_ÿ, log-log."""
     import matplotlib
 
     matplotlib.use("Agg")

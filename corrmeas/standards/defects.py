@@ -78,11 +78,11 @@ class ImpactVehicle:
     Attributes
     ----------
     unsprung_mass_kg : float
-        m_u per wheel, kg (default 350, the seed's Fig. 16 wheel).
+        m_u per wheel, kg (default 350, the wheel of Esveld (1997), Fig. 16).
     static_load_n : float
         Q_st, N (default 7.5 t × g).
     k_hertz_n_per_m : float
-        k_H, N/m (default 1.4e9: the seed's value for a new 1 m wheel at 7.5 t).
+        k_H, N/m (default 1.4e9: Esveld's value for a new 1 m wheel at 7.5 t).
     speed_ms : float or None
         v, m/s; None: the speed measured at each dip.
     """

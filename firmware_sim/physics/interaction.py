@@ -48,9 +48,9 @@ at any step, and the cost per step is linear in the number of modes.
 Step size: the retained modes reach ≈ 31 kHz (free-rail bending at the 0.24 m
 cut-off), but they are integrated exactly and impose no limit. The contact
 resonances are: the wheel on the Hertz spring, √(k_H/M_w)/2π ≈ 320 Hz for the
-seed values (lower with the track compliance in series), and the Hertz spring
+values of Esveld (1997) (lower with the track compliance in series), and the Hertz spring
 between the wheel and the rail's local mass (``rail_contact_mass``, 6.5 kg for
-the seed track with the default truncation), √(k_H·(1/M_w + 1/m_eff))/2π ≈
+the seed-ballasted track with the default truncation), √(k_H·(1/M_w + 1/m_eff))/2π ≈
 2.4 kHz (``rail_contact_frequency_hz``). An explicit contact would need
 h < 2/ω ≈ 135 µs there; the implicit contact is stable well beyond: the
 spectral radius of the step map linearised about static equilibrium
@@ -65,7 +65,7 @@ Initial state: static equilibrium under Q at the start position (exact for
 the truncated model), the wheel on the geometry with the geometry's slope times
 the initial speed as vertical velocity. Starting at speed from the static
 (not the moving-load) deflection leaves a transient of a few hundredths of a
-m/s² that dies out in a few tenths of a second (seed ballasted track at
+m/s² that dies out in a few tenths of a second (seed-ballasted track at
 20 m/s: the response on a flat rail is periodic with the sleeper period to
 1e-6 m/s² after 0.1 s; Nikex: 0.02 m/s² in the first 0.2 s, below 1e-5 m/s²
 after 0.5 s): discard the start, or subtract a flat-rail run of the same speed
@@ -478,7 +478,7 @@ def rail_contact_mass(track: DiscreteTrack, position: Position = "midspan") -> f
 
     ``m_eff = −1/Re Σ γ_m·λ_m·β_m`` (the rail point's velocity just after a unit
     impulse is −1/m_eff). For an Euler rail it tends to zero as more harmonics are
-    kept; the truncated model gives about m1·λ_min/2 (6.5 kg for the seed track).
+    kept; the truncated model gives about m1·λ_min/2 (6.5 kg for the seed-ballasted track).
     """
     gam, bet = mode_coefficients(track, _position_m(track, position))
     return -1.0 / float(np.sum(gam * track.basis.lam * bet).real)
@@ -489,7 +489,7 @@ def rail_contact_frequency_hz(
 ) -> float:
     """Hertz spring between wheel and local rail mass, √(k_H·(1/M_w + 1/m_eff))/2π, Hz.
 
-    The fastest contact dynamics of the truncated model (≈ 2.4 kHz for the seed
+    The fastest contact dynamics of the truncated model (≈ 2.4 kHz for the seed-ballasted
     track, M_w 350 kg, k_H 1.4e9 N/m); an explicit contact scheme would need
     h < 2/(2π·f) for stability. This module's implicit contact does not.
     """

@@ -1,6 +1,6 @@
 """Discretely supported track as a bay-periodic ring, solved by Bloch (Floquet) modes.
 
-This is the simulator's own track model (seed Fig. 17c, section 3.4.5, "discrete
+This is the simulator's own track model (Esveld (1997) Fig. 17c, section 3.4.5, "discrete
 support"); the measuring side uses the continuous beams of 3.4.3–3.4.4 and must
 not share it.
 
@@ -17,8 +17,8 @@ sleeper-passing (parametric) excitation as on an endless track, and the distance
 it can travel is unbounded (its ring position is the chainage modulo L). Waves
 that go once round the ring are attenuated by the pad damping; the default ring
 is at least 30 m long and is lengthened until the continuous double beam's
-least-damped wave loses 40 dB per turn at 1 kHz (``decay_over_ring_db``; seed
-ballasted track: 30 m, 90 dB at 1 kHz and 58 dB at 2 kHz; embedded rail, whose
+least-damped wave loses 40 dB per turn at 1 kHz (``decay_over_ring_db``;
+seed-ballasted track: 30 m, 90 dB at 1 kHz and 58 dB at 2 kHz; embedded rail, whose
 compound is lightly damped: 87 m), so the ring behaves as an infinite track for
 the wheel.
 
