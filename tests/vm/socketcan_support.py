@@ -71,13 +71,14 @@ SENDER = Path(__file__).with_name("send_frames.py")
 REQUIRED = os.environ.get("CORRMEAS_REQUIRE_SOCKETCAN") == "1"
 STARTUP_TIMEOUT_S = float(os.environ.get("CORRMEAS_SOCKETCAN_STARTUP_S", "300"))
 SETTLE_S = 1.5  # from the .rrd appearing to the receiver thread running
-EXIT_WORK_NATIVE_S = 3.0
-"""What a ``corrmeas live`` run of these tests does after its last frame, on the host: the
-backlog of analysis, the end of the analysis, closing the .rrd and the report. Measured
-natively well under 1 s; in the VM about 34 s after the idle timeout at a time scale of
-about 42 (the 8 s link-down run). Time limits on it are this × :func:`time_scale`, and
-never below ``SOFTWARE_FLOOR_S``: on a host where emulation runs three times slower the
-same work takes over 100 s, which is not a hang."""
+EXIT_WORK_NATIVE_S = 6.0
+"""What a ``corrmeas live`` run of these tests does after its last frame, in host seconds:
+the backlog of analysis, the end of the analysis, closing the .rrd and the report. The
+8 s link-down run exits 39 s after its last frame at a time scale of 42, 85 s at 154 and
+193 s at 113 (1.7 host seconds; the scale itself varies from run to run): 6 s leaves a
+margin of about 3. Time limits on it are this × :func:`time_scale`, and never below
+``SOFTWARE_FLOOR_S``: on a host where emulation runs slower the same work takes minutes,
+which is not a hang."""
 SOFTWARE_FLOOR_S = 120.0
 DUMP_WAIT_S = 15.0  # after SIGABRT: time for the child to write its threads' stacks
 
