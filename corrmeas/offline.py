@@ -31,7 +31,7 @@ from corrmeas.config import RunConfig, load_config, parse_config
 from corrmeas.errors import ConfigError, DamagedLogError
 from corrmeas.protocol.dbc import DBC_SHA256
 from corrmeas.reporting.grinding import GrindingRow
-from corrmeas.session import Outputs, Session, Summary, jsonable
+from corrmeas.session import Outputs, Session, Summary
 from corrmeas.sinks.rerun_sink import RerunTarget
 from corrmeas.sources.files import Recording, open_recording
 
@@ -156,9 +156,8 @@ def replay(
     except DamagedLogError as err:
         damage = str(err)
     summary = session.close(damage=damage)
-    # plain JSON values, exactly what the report file holds (numpy scalars made Python ones)
-    report_data = json.loads(json.dumps(session.report_dict(), allow_nan=False,
-                                        default=jsonable))
+    # plain JSON values, exactly what the report file holds (the text close() made once)
+    report_data = json.loads(session.report_text)
     return ReplayResult(rec.path, cfg, summary, list(session.findings), list(session.seen_by),
                         list(session.grinding), report_data, damage,
                         session.profile.points if session.profile is not None else 0)

@@ -180,6 +180,7 @@ class Session:
                             for c in cfg.channels}
         self._grinding_rows: list[GrindingRow] = []
         self.grinding: list[GrindingRow] = []
+        self.report_text = ""  # the JSON report, made by close()
         self._worker: threading.Thread | None = None
         self._worker_error: BaseException | None = None
         self._work: queue.Queue[tuple[int, Any] | None] = queue.Queue(maxsize=256)
@@ -358,8 +359,10 @@ class Session:
         if self.rerun is not None:
             self._log_at_close()
             self.rerun.close()
+        self.report_text = json.dumps(self.report_dict(fs), indent=2, allow_nan=False,
+                                      default=jsonable) + "\n"
         if self.outputs.report is not None:
-            self.write_report(self.outputs.report, fs)
+            self.outputs.report.write_text(self.report_text, encoding="utf-8")
         return s
 
     def _log_at_close(self) -> None:
@@ -397,14 +400,9 @@ class Session:
             lon = np.interp(at, gc[order], np.array([t[2] for t in track])[order])
             self.rerun.geo_points(np.column_stack([lat, lon]), texts)
 
-    def write_report(self, path: Path, fs: float) -> None:
-        """The JSON report: findings and the run summary (:meth:`report_dict`)."""
-        path.write_text(json.dumps(self.report_dict(fs), indent=2, allow_nan=False,
-                                   default=jsonable) + "\n", encoding="utf-8")
-
-    def report_dict(self, fs: float | None = None) -> dict[str, Any]:
-        """The report as a JSON-ready dict (after :meth:`close`)."""
-        fs = self.cfg.daq.sample_rate_hz if fs is None else fs
+    def report_dict(self, fs: float) -> dict[str, Any]:
+        """The report (findings and the run summary) as a JSON-ready dict; :meth:`close`
+        makes it ``report_text`` once and writes that where ``outputs.report`` says."""
         return {
             "corrmeas_version": __version__,
             "units": {"length": "m", "speed": "m/s", "amplitude": "µm (fields *_um)"},
