@@ -14,6 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from corrmeas.chainage import chainage_at
 from corrmeas.dynamics.hertz import STANDARD_GRAVITY, k_hertz
 from corrmeas.dynamics.presets import TrackModel, load_track
 from corrmeas.errors import ConfigError
@@ -109,8 +113,9 @@ class TrackRegister:
 
 
 @dataclass(frozen=True)
-class Run:
-    """Where the run starts and which way chainage runs."""
+class Chainage:
+    """The ``[run]`` table: the chainage where the run starts and which way chainage runs
+    (:mod:`corrmeas.chainage`)."""
 
     start_chainage_m: float = 0.0
     direction: Direction = "increasing"
@@ -119,6 +124,10 @@ class Run:
     def sign(self) -> int:
         """+1 if chainage increases with travelled distance, −1 otherwise."""
         return 1 if self.direction == "increasing" else -1
+
+    def at(self, x_m: ArrayLike) -> NDArray[np.float64]:
+        """Chainage [m] of run distance ``x_m`` [m]."""
+        return chainage_at(x_m, self.start_chainage_m, self.sign)
 
 
 @dataclass(frozen=True)
@@ -129,7 +138,7 @@ class RunConfig:
     daq: Daq
     channels: tuple[Channel, ...]
     track: TrackRegister
-    run: Run = field(default_factory=Run)
+    run: Chainage = field(default_factory=Chainage)
     text: str = ""  # the TOML as given (stored verbatim in recorded runs)
 
     def offset_m(self, index: int) -> float:
@@ -267,11 +276,11 @@ def _track(t: dict[str, Any], base: Path | None) -> TrackRegister:
     return TrackRegister(default=default, sections=tuple(sections))
 
 
-def _run(t: dict[str, Any] | None) -> Run:
+def _run(t: dict[str, Any] | None) -> Chainage:
     if t is None:
-        return Run()
+        return Chainage()
     _check_keys("run", t, set(), {"start_chainage_m", "direction"})
-    return Run(
+    return Chainage(
         start_chainage_m=_num("run", "start_chainage_m", t.get("start_chainage_m", 0.0),
                               lo=-math.inf),
         direction=_str("run", "direction", t.get("direction", "increasing"),  # type: ignore[arg-type]

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from corrmeas.analysis import AnalysisSettings, Analyzer, BandTrace, Finding, Profile
 from corrmeas.analysis.spectrum import SectionSpectrum
 from corrmeas.analysis.wheel import WheelLines
+from corrmeas.chainage import chainage_at
 from corrmeas.config import RunConfig
 from corrmeas.decode.frames import FrameDecoder, GpsFixes, StatusReport
 from corrmeas.decode.irregularities import Irregularity, IrregularityLog
@@ -94,11 +95,11 @@ class GeometryPiece:
         values as ``chainage_m[index]`` without forming the whole array."""
         pos = np.arange(self.grid.values.size)[index] if isinstance(index, slice) else index
         x = np.asarray((self.grid.first_index + np.asarray(pos)) * self.grid.dx_m, float)
-        return self.chainage_start_m + self.chainage_sign * x
+        return chainage_at(x, self.chainage_start_m, self.chainage_sign)
 
 
 @dataclass
-class PushResult:
+class PipelineOutput:
     """What became final during one push (per channel where it says so)."""
 
     geometry: list[GeometryPiece] = field(default_factory=list)
@@ -275,7 +276,7 @@ class _ChannelChain:
         elif len(self.firs) == 1:
             y = self.firs[0].push(x0)
         else:  # each model's filter where it is in force; the others only keep their history
-            chainage = cfg.run.start_chainage_m + cfg.run.sign * d[k0:]
+            chainage = cfg.run.at(d[k0:])
             codes = reg.codes(np.where(np.isnan(chainage), np.inf, chainage))
             y = np.empty(n)
             for k, fir in enumerate(self.firs):
@@ -357,7 +358,7 @@ class Pipeline:
         self.status: list[StatusReport] = []
         self._status_checked = False
 
-    def push(self, frames: np.ndarray) -> PushResult:
+    def push(self, frames: np.ndarray) -> PipelineOutput:
         """Process one batch of raw frames."""
         dec = self.decoder.push(frames)
         self._check_status(dec.status)
@@ -379,7 +380,7 @@ class Pipeline:
             self.log.add(Irregularity("odometer_gap", None, a, 1, f"no odometer for {secs:.2f} s"))
         self._gaps_logged = len(self.tracker.gaps)
 
-    def finish(self) -> PushResult:
+    def finish(self) -> PipelineOutput:
         """End of input: flush the decoder and process everything that is left."""
         dec = self.decoder.flush()
         if dec.odometer is not None:
@@ -404,8 +405,8 @@ class Pipeline:
             res.wheel[ch] = result.wheel
         return res
 
-    def _advance(self, final: bool) -> PushResult:
-        res = PushResult()
+    def _advance(self, final: bool) -> PipelineOutput:
+        res = PipelineOutput()
         until = self.tracker.final_until(end_of_input=final)
         if until is None and not final:
             until = -(10**18)
@@ -425,7 +426,7 @@ class Pipeline:
             self.tracker.trim(min(starts))
         return res
 
-    def analyse(self, ch: int, grid: DistanceGrid, into: PushResult) -> None:
+    def analyse(self, ch: int, grid: DistanceGrid, into: PipelineOutput) -> None:
         """Push one channel's geometry piece to its analysis; bands and sections to ``into``.
 
         With :attr:`defer_analysis` the caller runs this for the pieces of
@@ -471,7 +472,7 @@ class Pipeline:
                 ends, _ = self.tracker.positions(np.array([a, b], np.int64), end_of_input=final)
                 if np.isfinite(ends).all():
                     d[sel] = ends[0] + (ends[1] - ends[0]) * (sample_index[sel] - a) / (b - a)
-        return self.cfg.run.start_chainage_m + self.cfg.run.sign * d
+        return self.cfg.run.at(d)
 
     def _place(self, until: int | None, final: bool) -> None:
         """Give GPS fixes and irregularities their chainage once the odometer covers them."""

@@ -24,7 +24,7 @@ from corrmeas.analysis import Finding, Spectrogram
 from corrmeas.analysis.axles import seen_by
 from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
-from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineSettings, PushResult
+from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineOutput, PipelineSettings
 from corrmeas.reporting.grinding import (
     GrindingRow,
     merge_rows,
@@ -184,14 +184,14 @@ class Session:
         self._worker: threading.Thread | None = None
         self._worker_error: BaseException | None = None
         self._work: queue.Queue[tuple[int, Any] | None] = queue.Queue(maxsize=256)
-        self._analysed: queue.Queue[PushResult] = queue.Queue()
+        self._analysed: queue.Queue[PipelineOutput] = queue.Queue()
         if outputs.analysis_thread:
             self.pipeline.defer_analysis = True
             self._worker = threading.Thread(target=self._analysis_worker,
                                             name="corrmeas-analysis", daemon=True)
             self._worker.start()
 
-    def feed(self, frames: np.ndarray) -> PushResult:
+    def feed(self, frames: np.ndarray) -> PipelineOutput:
         """Process one batch of raw frames."""
         res = self.pipeline.push(frames)
         self._sink(res)
@@ -218,7 +218,7 @@ class Session:
             item = self._work.get()
             if item is None:
                 return
-            res = PushResult()
+            res = PipelineOutput()
             try:
                 self.pipeline.analyse(*item, res)
             except BaseException as err:  # surfaced by close(), never lost
@@ -245,7 +245,7 @@ class Session:
         if self._worker_error is not None:
             raise self._worker_error
 
-    def _sink(self, res: PushResult) -> None:
+    def _sink(self, res: PipelineOutput) -> None:
         if res.geometry:
             self._account(res.geometry)
             if self.profile is not None:

@@ -6,7 +6,7 @@ Layers: :mod:`profile` (input), :mod:`bands` (band filters, moving p-p/RMS),
 (which axles of a rail found a finding). See docs/analysis.md.
 """
 
-from corrmeas.analysis.analyzer import AnalysisResult, Analyzer, PushResult, analyse
+from corrmeas.analysis.analyzer import AnalysisResult, Analyzer, AnalyzerOutput, analyse
 from corrmeas.analysis.bands import BandTrace, band_signals
 from corrmeas.analysis.errors import AnalysisInputError
 from corrmeas.analysis.model import DEFAULT_BANDS, Band, Finding
@@ -31,13 +31,13 @@ __all__ = [
     "AnalysisResult",
     "AnalysisSettings",
     "Analyzer",
+    "AnalyzerOutput",
     "Band",
     "BandTrace",
     "Finding",
     "Grid",
     "Profile",
     "Psd",
-    "PushResult",
     "RoughnessSpectrum",
     "SectionSpectrum",
     "Spectrogram",

@@ -104,7 +104,7 @@ BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True, eq=False)
-class PushResult:
+class AnalyzerOutput:
     """What one :meth:`Analyzer.push` completed.
 
     Attributes
@@ -340,7 +340,7 @@ class Analyzer:
         """Samples held in memory now (bounded by the block and its context)."""
         return int(self._buf_h.size + sum(p[0].size for p in self._pending))
 
-    def push(self, chunk: Profile) -> PushResult:
+    def push(self, chunk: Profile) -> AnalyzerOutput:
         """Add the next chunk of the run; return the output it completed."""
         if self._finished:
             raise AnalysisInputError("push() after finish()")
@@ -356,7 +356,7 @@ class Analyzer:
             self._resolve()
             self._trim()
         self._compact()
-        return PushResult(self._concat(traces), tuple(sections))
+        return AnalyzerOutput(self._concat(traces), tuple(sections))
 
     def finish(self) -> AnalysisResult:
         """Process the rest of the run and classify; the analyzer cannot be used after."""

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from corrmeas.analysis.errors import AnalysisInputError
+from corrmeas.chainage import chainage_at
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -130,7 +131,7 @@ class Profile:
 
     def chainage_at(self, x_m: ArrayLike) -> FloatArray:
         """Chainage (m) of path distance ``x_m`` (m)."""
-        return self.chainage_start_m + self.chainage_sign * np.asarray(x_m, dtype=np.float64)
+        return chainage_at(x_m, self.chainage_start_m, self.chainage_sign)
 
     def slice(self, start: int, stop: int) -> Profile:
         """Samples ``start:stop`` as a profile of their own (views, no copy)."""
