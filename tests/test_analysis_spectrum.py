@@ -84,18 +84,20 @@ def test_spectrogram_from_sections():
 
 
 def test_batch_section_spectra_equal_the_single_section_functions_bit_for_bit():
-    """The analyser's batch path (all sections of a block at once) changes nothing."""
+    """The analyser's batch path (all sections of a block at once) changes nothing: the
+    batch spectra are the periodograms, and each function gives row r of a batch exactly
+    what it gives for that section alone (a batch of one, as the analyser treats a section
+    with unusable samples), and for its PSD where it takes one."""
     from corrmeas.analysis import AnalysisSettings
-    from corrmeas.analysis.findings import spectral_peaks, spectral_peaks_rows
+    from corrmeas.analysis.findings import spectral_peaks
     from corrmeas.analysis.spectrum import (
         SectionGrid,
+        SectionSpectra,
         band_levels,
-        band_levels_rows,
         dominant_wavenumber,
-        dominant_wavenumber_rows,
         section_spectra,
     )
-    from corrmeas.analysis.wheel import harmonic_power, harmonic_power_rows
+    from corrmeas.analysis.wheel import harmonic_power
 
     s = AnalysisSettings()
     c = 2.9
@@ -111,24 +113,29 @@ def test_batch_section_spectra_equal_the_single_section_functions_bit_for_bit():
     levels = third_octave_bands(0.01, 1.0)
     k_lo = np.array([b.k_lo for b in s.bands])
     k_hi = np.array([b.k_hi for b in s.bands])
-    pw_rows, bg_rows = harmonic_power_rows(batch, c, 58)
+    pw_rows, bg_rows = harmonic_power(batch, c, 58)
     present = [
         (np.arange(1, 59)[p > s.wheel_snr_min * b] / c, p[p > s.wheel_snr_min * b])
         for p, b in zip(pw_rows, bg_rows, strict=True)
     ]
-    peaks_rows, lam_rows, conc_rows = spectral_peaks_rows(batch, s.bands, s, present)
-    k_dom = dominant_wavenumber_rows(batch, 1.0, 100.0)
+    peaks_rows, lam_rows, conc_rows = spectral_peaks(batch, s.bands, s, present)
+    k_dom = dominant_wavenumber(batch, 1.0, 100.0)
+    level_rows = band_levels(batch, levels)
     for r, x in enumerate(rows):
         psd = periodogram(x, DX, nfft=nfft)
+        one = SectionSpectra.of_psd(psd, grid)
         assert np.array_equal(batch.density_m3[r], psd.density_m3[: grid.lines])
+        assert np.array_equal(one.cumulative[0], batch.cumulative[r])
         assert np.array_equal(batch.power_between(k_lo, k_hi)[r], psd.power_between(k_lo, k_hi))
-        assert np.array_equal(band_levels_rows(batch, levels)[r], band_levels(psd, levels))
+        assert np.array_equal(level_rows[r], band_levels(psd, levels))
+        assert np.array_equal(level_rows[r], band_levels(one, levels)[0])
         assert k_dom[r] == dominant_wavenumber(psd, 1.0, 100.0)
+        assert k_dom[r] == dominant_wavenumber(one, 1.0, 100.0)[0]
         pw, bg = harmonic_power(psd, c, 58)
         assert np.array_equal(pw_rows[r], pw)
         assert np.array_equal(bg_rows[r], bg)
-        peaks, lam, conc = spectral_peaks(psd, s.bands, s, *present[r])
-        assert peaks_rows[r] == peaks
-        np.testing.assert_array_equal(lam_rows[r], lam)
-        np.testing.assert_array_equal(conc_rows[r], conc)
+        peaks, lam, conc = spectral_peaks(one, s.bands, s, [present[r]])
+        assert peaks_rows[r] == peaks[0]
+        np.testing.assert_array_equal(lam_rows[r], lam[0])
+        np.testing.assert_array_equal(conc_rows[r], conc[0])
     assert sum(len(p) for p in peaks_rows) >= 5  # the patch's peaks were exercised

@@ -70,7 +70,6 @@ from corrmeas.analysis.findings import (
     attribute_wheel_harmonics,
     classify_corrugation,
     spectral_peaks,
-    spectral_peaks_rows,
     wheel_findings,
 )
 from corrmeas.analysis.model import DipCandidate, Envelope, Finding
@@ -78,11 +77,10 @@ from corrmeas.analysis.profile import Grid, Profile
 from corrmeas.analysis.settings import AnalysisSettings
 from corrmeas.analysis.spectrum import (
     SectionGrid,
+    SectionSpectra,
     SectionSpectrum,
     band_levels,
-    band_levels_rows,
     dominant_wavenumber,
-    dominant_wavenumber_rows,
     fft_length,
     periodogram,
     section_spectra,
@@ -94,7 +92,6 @@ from corrmeas.analysis.wheel import (
     WheelLines,
     check_circumference,
     harmonic_power,
-    harmonic_power_rows,
     max_order,
     wheel_lines,
 )
@@ -263,6 +260,21 @@ class _Plan:
             k_dom_lo=min(b.k_lo for b in s.bands),
             k_dom_hi=max(b.k_hi for b in s.bands),
         )
+
+
+@dataclass(frozen=True, eq=False)
+class _Analysed:
+    """What :meth:`Analyzer._analyse` computed of a batch of section spectra (rows)."""
+
+    band_power: FloatArray
+    k_dom: FloatArray
+    levels: FloatArray
+    wheel_power: FloatArray | None
+    wheel_background: FloatArray | None
+    present: list[tuple[FloatArray, FloatArray]] | None
+    peaks: list[list[SpectralPeak]]
+    best_lam: FloatArray
+    best_conc: FloatArray
 
 
 class Analyzer:
@@ -573,25 +585,9 @@ class Analyzer:
             if self._has_speed and np.isfinite(spd[v]).any():
                 speeds[r] = float(np.nanmean(spd[v]))
 
-        # batch of the fully usable sections
-        nb = len(s.bands)
-        spectra = section_spectra(H, plan.spectra)
-        band_power = spectra.power_between(plan.band_k_lo, plan.band_k_hi)
-        k_dom = dominant_wavenumber_rows(spectra, plan.k_dom_lo, plan.k_dom_hi)
-        levels = band_levels_rows(spectra, self._levels)
-        present: list[tuple[FloatArray, FloatArray]] | None = None
-        wheel_pw = wheel_bg = None
-        if self.circumference_m is not None:
-            n_max = max_order(self.circumference_m, s)
-            wheel_pw, wheel_bg = harmonic_power_rows(spectra, self.circumference_m, n_max)
-            orders = np.arange(1, n_max + 1)
-            present = []
-            for pw, bg in zip(wheel_pw, wheel_bg, strict=True):
-                pres = pw > s.wheel_snr_min * bg
-                present.append((orders[pres] / self.circumference_m, pw[pres]))
-        peaks, best_lam, best_conc = spectral_peaks_rows(spectra, s.bands, s, present)
+        spectra = self._analyse(section_spectra(H, plan.spectra))
         row_of = {int(r): i for i, r in enumerate(rows.tolist())}
-
+        nb = len(s.bands)
         out: list[SectionSpectrum] = []
         for r, start in enumerate(starts):
             index = start // plan.hop
@@ -605,24 +601,53 @@ class Analyzer:
                         np.full(self._levels.index.size, np.nan),
                     )
                 )
-                continue
-            if r not in row_of:  # a usable section with unusable samples: on its own
-                out.append(self._section_single(blk, start, index, frac, speed))
-                continue
-            i = row_of[r]
-            wheel_row = -1
-            if wheel_pw is not None and wheel_bg is not None:
-                wheel_row = self._add_wheel_row(wheel_pw[i], wheel_bg[i], start, speed)
-            self._add_candidates(index, start, peaks[i], speed, wheel_row,
-                                 () if present is None else tuple(present[i][0].tolist()))
-            kd = float(k_dom[i])
-            out.append(
-                self._summary(
-                    index, start, frac, speed, True, 1.0 / kd if kd > 0 else math.nan,
-                    band_power[i], best_lam[i], best_conc[i], levels[i],
-                )
-            )
+            elif r in row_of:
+                out.append(self._section(spectra, row_of[r], start, index, frac, speed))
+            else:  # a usable section with unusable samples: a batch of its own
+                h, v, _ = blk.get(start, start + plan.sec)
+                psd = periodogram(h, plan.dx, v, nfft=plan.nfft,
+                                  fft_dtype=plan.spectra.fft_dtype)
+                one = self._analyse(SectionSpectra.of_psd(psd, plan.spectra))
+                out.append(self._section(one, 0, start, index, frac, speed))
         return out
+
+    def _analyse(self, spectra: SectionSpectra) -> _Analysed:
+        """Band powers, dominant wavenumber, levels, wheel lines and corrugation peak
+        candidates of a batch of section spectra."""
+        plan = self._require_plan()
+        s = self.settings
+        present: list[tuple[FloatArray, FloatArray]] | None = None
+        wheel_pw = wheel_bg = None
+        if self.circumference_m is not None:
+            n_max = max_order(self.circumference_m, s)
+            wheel_pw, wheel_bg = harmonic_power(spectra, self.circumference_m, n_max)
+            orders = np.arange(1, n_max + 1)
+            present = []
+            for pw, bg in zip(wheel_pw, wheel_bg, strict=True):
+                pres = pw > s.wheel_snr_min * bg
+                present.append((orders[pres] / self.circumference_m, pw[pres]))
+        peaks, best_lam, best_conc = spectral_peaks(spectra, s.bands, s, present)
+        return _Analysed(
+            spectra.power_between(plan.band_k_lo, plan.band_k_hi),
+            dominant_wavenumber(spectra, plan.k_dom_lo, plan.k_dom_hi),
+            band_levels(spectra, self._levels),
+            wheel_pw, wheel_bg, present, peaks, best_lam, best_conc,
+        )
+
+    def _section(self, a: _Analysed, i: int, start: int, index: int, frac: float,
+                 speed: float | None) -> SectionSpectrum:
+        """Row ``i`` of an analysed batch: its wheel row and candidates kept, its summary."""
+        wheel_row = -1
+        if a.wheel_power is not None and a.wheel_background is not None:
+            wheel_row = self._add_wheel_row(a.wheel_power[i], a.wheel_background[i], start,
+                                            speed)
+        self._add_candidates(index, start, a.peaks[i], speed, wheel_row,
+                             () if a.present is None else tuple(a.present[i][0].tolist()))
+        kd = float(a.k_dom[i])
+        return self._summary(
+            index, start, frac, speed, True, 1.0 / kd if kd > 0 else math.nan,
+            a.band_power[i], a.best_lam[i], a.best_conc[i], a.levels[i],
+        )
 
     def _summary(
         self,
@@ -655,34 +680,6 @@ class Analyzer:
             band_peak_concentration=conc,
             level_wavelength_m=self._levels.centre_wavelength_m,
             level_db=levels,
-        )
-
-    def _section_single(
-        self, blk: _Block, start: int, index: int, frac: float, speed: float | None
-    ) -> SectionSpectrum:
-        """A section with some unusable samples (``section_min_valid_fraction`` < 1)."""
-        plan = self._require_plan()
-        s = self.settings
-        h, v, _ = blk.get(start, start + plan.sec)
-        psd = periodogram(h, plan.dx, v, nfft=plan.nfft, fft_dtype=plan.spectra.fft_dtype)
-        band_power = psd.power_between(plan.band_k_lo, plan.band_k_hi)
-        k_dom = dominant_wavenumber(psd, plan.k_dom_lo, plan.k_dom_hi)
-        present_k: FloatArray | None = None
-        present_p: FloatArray | None = None
-        row = -1
-        if self.circumference_m is not None:
-            n_max = max_order(self.circumference_m, s)
-            pw, bg = harmonic_power(psd, self.circumference_m, n_max)
-            present = pw > s.wheel_snr_min * bg
-            present_k = np.arange(1, n_max + 1)[present] / self.circumference_m
-            present_p = pw[present]
-            row = self._add_wheel_row(pw, bg, start, speed)
-        peaks, best_lam, best_conc = spectral_peaks(psd, s.bands, s, present_k, present_p)
-        self._add_candidates(index, start, peaks, speed, row,
-                             () if present_k is None else tuple(present_k.tolist()))
-        return self._summary(
-            index, start, frac, speed, True, 1.0 / k_dom if k_dom > 0 else math.nan,
-            band_power, best_lam, best_conc, band_levels(psd, self._levels),
         )
 
     def _add_wheel_row(self, power: FloatArray, background: FloatArray, start: int,

@@ -49,7 +49,7 @@ from corrmeas.analysis.model import (
 )
 from corrmeas.analysis.profile import Grid
 from corrmeas.analysis.settings import AnalysisSettings
-from corrmeas.analysis.spectrum import Psd, SectionSpectra
+from corrmeas.analysis.spectrum import SectionSpectra
 from corrmeas.analysis.stores import RowStore, StoredEnvelope
 from corrmeas.analysis.wheel import WheelLines
 
@@ -97,135 +97,12 @@ class SpectralPeak:
         return self.window_power_m2 / self.ref_power_m2 if self.ref_power_m2 > 0 else 0.0
 
 
-def _interpolate_peaks(psd: Psd, idx: IntArray) -> FloatArray:
-    dens = psd.density_m3
-    tiny = np.finfo(float).tiny
-    a, b, c = (np.log(np.maximum(dens[idx + o], tiny)) for o in (-1, 0, 1))
-    den = a - 2.0 * b + c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        delta = np.where(den < 0, 0.5 * (a - c) / den, 0.0)
-    return np.asarray((idx + np.clip(delta, -0.5, 0.5)) * psd.dk_per_m, dtype=np.float64)
-
-
-def _half_power_width(psd: Psd, i: int, max_lines: int) -> float:
-    d = psd.density_m3
-    half = 0.5 * d[i]
-    lo = max(i - max_lines, 0)
-    below = np.flatnonzero(d[lo:i] < half)
-    left = lo + int(below[-1]) if below.size else lo
-    hi = min(i + max_lines + 1, d.size)
-    below = np.flatnonzero(d[i + 1 : hi] < half)
-    right = i + 1 + int(below[0]) if below.size else hi - 1
-    return max(right - left - 1, 1) * psd.dk_per_m
-
-
-def spectral_peaks(
-    psd: Psd,
-    bands: Sequence[Band],
-    settings: AnalysisSettings,
-    present_k: FloatArray | None = None,
-    present_power: FloatArray | None = None,
-) -> tuple[list[SpectralPeak], FloatArray, FloatArray]:
-    """Corrugation peak candidates of one section spectrum.
-
-    Parameters
-    ----------
-    psd : Psd
-        Section spectrum (zero-padded).
-    bands : sequence of Band
-    settings : AnalysisSettings
-    present_k, present_power : ndarray, optional
-        Wheel-harmonic lines present in this section (wavenumber, power). Their
-        power is left out of the band power when deciding whether a peak could be
-        concentrated enough once wheel lines are removed, so that the kept set is
-        a superset of what :func:`classify_corrugation` may accept.
-
-    Returns
-    -------
-    peaks : list of SpectralPeak
-        Peaks that may be corrugation (narrow, strong enough, possibly
-        concentrated enough), at most three per band.
-    best_wavelength_m, best_concentration : ndarray, shape (n_bands,)
-        For display: wavelength and concentration of each band's strongest local
-        maximum (NaN/0 if none).
-    """
-    d = psd.density_m3
-    res = psd.resolution_per_m
-    p_min = (settings.corrugation_min_ptp_m / SQRT8) ** 2
-    peaks: list[SpectralPeak] = []
-    best_lam = np.full(len(bands), np.nan)
-    best_conc = np.zeros(len(bands))
-    if present_k is None or present_power is None:
-        present_k = np.zeros(0)
-        present_power = np.zeros(0)
-    for bi, band in enumerate(bands):
-        i_lo = max(math.ceil(band.k_lo / psd.dk_per_m - 1e-9), 1)
-        i_hi = min(math.floor(band.k_hi / psd.dk_per_m + 1e-9), d.size - 2)
-        sel = np.arange(i_lo, i_hi + 1)
-        if sel.size == 0:
-            continue
-        lm = sel[(d[sel] > d[sel - 1]) & (d[sel] >= d[sel + 1])]
-        if lm.size == 0:
-            continue
-        kc = _interpolate_peaks(psd, lm)
-        hw = np.maximum(settings.concentration_halfwidth_rel * kc, 2.0 * res)
-        wlo, whi = kc - hw, kc + hw
-        pwin = psd.power_between(wlo, whi)
-        rlo = np.minimum(band.k_lo, wlo)
-        rhi = np.maximum(band.k_hi, whi)
-        pref = psd.power_between(rlo, rhi)
-        # strongest line first: ranking by window power would favour a side lobe whose
-        # window also holds the main lobe plus some background
-        order = np.argsort(-d[lm], kind="stable")
-        top = int(order[0])
-        best_lam[bi] = 1.0 / kc[top]
-        best_conc[bi] = pwin[top] / pref[top] if pref[top] > 0 else 0.0
-        accepted: list[SpectralPeak] = []
-        for j in order:
-            if len(accepted) >= _MAX_CANDIDATES_PER_BAND:
-                break
-            if pwin[j] < p_min:
-                continue
-            if any(a.window_lo <= kc[j] <= a.window_hi for a in accepted + peaks):
-                continue  # same peak seen from a neighbouring band
-            i = int(lm[j])
-            # the strongest line of its own window (side lobes and shoulders are not peaks)
-            w0 = max(math.ceil(wlo[j] / psd.dk_per_m), 0)
-            w1 = min(math.floor(whi[j] / psd.dk_per_m) + 1, d.size)
-            if d[i] < d[w0:w1].max():
-                continue
-            allowed = max(settings.peak_max_width_rel * kc[j], 2.5 * res)
-            width = _half_power_width(psd, i, math.ceil(2.0 * allowed / psd.dk_per_m))
-            if width > allowed:
-                continue
-            outside = (
-                (present_k >= rlo[j])
-                & (present_k <= rhi[j])
-                & ((present_k < wlo[j]) | (present_k > whi[j]))
-            )
-            denom = pref[j] - float(np.sum(present_power[outside]))
-            if denom <= 0 or pwin[j] / denom < settings.concentration_min:
-                continue
-            accepted.append(
-                SpectralPeak(
-                    bi,
-                    float(kc[j]),
-                    float(wlo[j]),
-                    float(whi[j]),
-                    float(rlo[j]),
-                    float(rhi[j]),
-                    float(pwin[j]),
-                    float(pref[j]),
-                )
-            )
-        peaks.extend(accepted)
-    return peaks, best_lam, best_conc
-
-
 def _half_power_width_line(
     d: FloatArray, i: int, max_lines: int, n_lines: int, dk: float
 ) -> float:
-    """:func:`_half_power_width` on a density row truncated from ``n_lines`` lines."""
+    """Width (1/m) between the lines either side of line ``i`` where the density falls
+    below half of its value, searched ``max_lines`` each way, on a density row kept from a
+    spectrum of ``n_lines`` lines."""
     half = 0.5 * d[i]
     lo = max(i - max_lines, 0)
     below = np.flatnonzero(d[lo:i] < half)
@@ -238,16 +115,46 @@ def _half_power_width_line(
     return max(right - left - 1, 1) * dk
 
 
-def spectral_peaks_rows(
+@dataclass(slots=True)
+class _Lines:
+    """The local maxima of a batch of section spectra, one entry per (band, row, line),
+    ordered by band, row and line, with what the peak tests need of each (NaN where an
+    entry did not need it)."""
+
+    band: IntArray
+    row: IntArray
+    line: IntArray
+    density: FloatArray
+    kc: FloatArray = field(init=False)
+    wlo: FloatArray = field(init=False)
+    whi: FloatArray = field(init=False)
+    pwin: FloatArray = field(init=False)
+    rlo: FloatArray = field(init=False)
+    rhi: FloatArray = field(init=False)
+    pref: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        n = self.line.size
+        self.kc, self.wlo, self.whi, self.pwin = (np.full(n, np.nan) for _ in range(4))
+        self.rlo, self.rhi, self.pref = (np.full(n, np.nan) for _ in range(3))
+
+
+def spectral_peaks(
     spectra: SectionSpectra,
     bands: Sequence[Band],
     settings: AnalysisSettings,
     present: Sequence[tuple[FloatArray, FloatArray]] | None = None,
 ) -> tuple[list[list[SpectralPeak]], FloatArray, FloatArray]:
-    """:func:`spectral_peaks` of every row of a batch of section spectra.
+    """Corrugation peak candidates of every row of a batch of section spectra (one
+    section is a batch of one: :meth:`SectionSpectra.of_psd`).
 
-    The same tests in the same order, with the per-line work done for all rows at
-    once: row ``r`` gives exactly what ``spectral_peaks`` gives for that section.
+    Per row and band, the local maxima of the density, strongest first, are tested in
+    order: window power at least that of ``corrugation_min_ptp_m``; not inside the
+    window of a peak accepted before (from a neighbouring band); the strongest line of
+    its own window (side lobes and shoulders are not peaks); half-power width within
+    ``peak_max_width_rel``; concentrated enough once the wheel lines present outside its
+    window are left out of the band power. The tests that do not depend on what was
+    accepted before are done for all rows at once; rows do not influence each other.
 
     Parameters
     ----------
@@ -255,37 +162,60 @@ def spectral_peaks_rows(
     bands : sequence of Band
     settings : AnalysisSettings
     present : sequence of (present_k, present_power), optional
-        Per row, the wheel-harmonic lines present in that section.
+        Per row, the wheel-harmonic lines present in that section (wavenumber, power).
+        Their power is left out of the band power when deciding whether a peak could be
+        concentrated enough once wheel lines are removed, so that the kept set is a
+        superset of what :func:`classify_corrugation` may accept.
 
     Returns
     -------
     peaks : list (per row) of list of SpectralPeak
+        Peaks that may be corrugation, at most three per band.
     best_wavelength_m, best_concentration : ndarray, shape (rows, n_bands)
+        For display: wavelength and concentration of each band's strongest local
+        maximum (NaN/0 if none).
     """
-    g = spectra.grid
-    d2 = spectra.density_m3
-    cum = spectra.cumulative
-    dk = g.dk_per_m
-    res = g.resolution_per_m
-    n_lines = g.n_lines
-    nr = spectra.n_rows
-    nb = len(bands)
-    chr_ = settings.concentration_halfwidth_rel
-    p_min = (settings.corrugation_min_ptp_m / SQRT8) ** 2
+    nr, nb = spectra.n_rows, len(bands)
     peaks: list[list[SpectralPeak]] = [[] for _ in range(nr)]
     best_lam = np.full((nr, nb), np.nan)
     best_conc = np.zeros((nr, nb))
-    if nr == 0:
+    lines = _band_maxima(spectra, bands) if nr else None
+    if lines is None:
         return peaks, best_lam, best_conc
+    p_min = (settings.corrugation_min_ptp_m / SQRT8) ** 2
+    tops, maybe = _window_powers(spectra, lines, settings.concentration_halfwidth_rel, p_min)
+    need = np.concatenate((tops, maybe))
+    k_lo_b = np.array([b.k_lo for b in bands])
+    k_hi_b = np.array([b.k_hi for b in bands])
+    lines.rlo[need] = np.minimum(k_lo_b[lines.band[need]], lines.wlo[need])
+    lines.rhi[need] = np.maximum(k_hi_b[lines.band[need]], lines.whi[need])
+    lines.pref[need] = spectra.power_between_pairs(lines.row[need], lines.rlo[need],
+                                                   lines.rhi[need])
+    best_lam[lines.row[tops], lines.band[tops]] = 1.0 / lines.kc[tops]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        best_conc[lines.row[tops], lines.band[tops]] = np.where(
+            lines.pref[tops] > 0, lines.pwin[tops] / lines.pref[tops], 0.0
+        )
+    maybe = _strongest_in_window(spectra, lines, maybe)
+    _accept(spectra, lines, maybe, settings, present, peaks)
+    return peaks, best_lam, best_conc
+
+
+def _band_maxima(spectra: SectionSpectra, bands: Sequence[Band]) -> _Lines | None:
+    """The local maxima of the density inside each band's line range, every row (None if
+    there are none)."""
+    g = spectra.grid
+    d2 = spectra.density_m3
+    dk = g.dk_per_m
     # the line range of each band, and the local maxima of the union of the ranges
     ranges = []
     for bi, band in enumerate(bands):
         i_lo = max(math.ceil(band.k_lo / dk - 1e-9), 1)
-        i_hi = min(math.floor(band.k_hi / dk + 1e-9), n_lines - 2)
+        i_hi = min(math.floor(band.k_hi / dk + 1e-9), g.n_lines - 2)
         if i_hi >= i_lo:
             ranges.append((bi, i_lo, i_hi))
     if not ranges:
-        return peaks, best_lam, best_conc
+        return None
     u_lo = min(r[1] for r in ranges)
     u_hi = max(r[2] for r in ranges)
     if u_hi + 2 > g.lines:
@@ -302,16 +232,23 @@ def spectral_peaks_rows(
     band_e = np.concatenate([p[0] for p in parts])
     sel_e = np.concatenate([p[1] for p in parts])
     if sel_e.size == 0:
-        return peaks, best_lam, best_conc
+        return None
     rows = rows_u[sel_e]
     idx = idx_u[sel_e]
-    d_flat = d2.reshape(-1)
-    c_flat = cum.reshape(-1)
-    dl = d_flat.take(rows * g.lines + idx)
-    k_lo_b = np.array([b.k_lo for b in bands])
-    k_hi_b = np.array([b.k_hi for b in bands])
+    return _Lines(band_e, rows, idx, d2.reshape(-1).take(rows * g.lines + idx))
+
+
+def _window_powers(spectra: SectionSpectra, lines: _Lines, halfwidth_rel: float,
+                   p_min: float) -> tuple[IntArray, IntArray]:
+    """Interpolated peak, window and window power of the entries that need them: each
+    (band, row)'s strongest line (``tops``, for display) and the lines whose window may
+    hold ``p_min`` (``maybe``: those that do, by band, row, strongest first)."""
+    g = spectra.grid
+    dk, res = g.dk_per_m, g.resolution_per_m
+    c_flat = spectra.cumulative.reshape(-1)
+    rows, idx, dl = lines.row, lines.line, lines.density
     # per (band, row), the strongest line (first of equals, as a stable sort on −d)
-    new_grp = np.r_[True, (rows[1:] != rows[:-1]) | (band_e[1:] != band_e[:-1])]
+    new_grp = np.r_[True, (rows[1:] != rows[:-1]) | (lines.band[1:] != lines.band[:-1])]
     group = np.cumsum(new_grp) - 1
     at_top = np.flatnonzero(dl == np.maximum.reduceat(dl, np.flatnonzero(new_grp))[group])
     tops = at_top[np.r_[True, group[at_top][1:] != group[at_top][:-1]]]
@@ -320,8 +257,8 @@ def spectral_peaks_rows(
     # covers the rounding of the interpolated powers, so no line that passes is lost
     fi = idx.astype(np.float64)
     k_min, k_max = (fi - 0.5) * dk, (fi + 0.5) * dk
-    w_min = k_min - np.maximum(chr_ * k_min, 2.0 * res)
-    w_max = k_max + np.maximum(chr_ * k_max, 2.0 * res)
+    w_min = k_min - np.maximum(halfwidth_rel * k_min, 2.0 * res)
+    w_max = k_max + np.maximum(halfwidth_rel * k_max, 2.0 * res)
     e_lo = np.clip(np.floor(w_min / dk + 0.5).astype(np.intp) - 1, 0, g.lines)
     e_hi = np.clip(np.floor(w_max / dk + 0.5).astype(np.intp) + 2, 0, g.lines)
     c_base = rows * (g.lines + 1)
@@ -332,90 +269,88 @@ def spectral_peaks_rows(
     )
     cand = np.flatnonzero(~(bound < p_min))
     sub = np.union1d(tops, cand)
-    n_e = idx.size
-    kc, wlo, whi, pwin = (np.full(n_e, np.nan) for _ in range(4))
     i_s, r_s = idx[sub], rows[sub]
     tiny = np.finfo(float).tiny
     at_s = r_s * g.lines + i_s
+    d_flat = spectra.density_m3.reshape(-1)
     a, b, c = (np.log(np.maximum(d_flat.take(at_s + o), tiny)) for o in (-1, 0, 1))
     den = a - 2.0 * b + c
     with np.errstate(divide="ignore", invalid="ignore"):
         delta = np.where(den < 0, 0.5 * (a - c) / den, 0.0)
-    kc[sub] = (i_s + np.clip(delta, -0.5, 0.5)) * dk
-    hw = np.maximum(chr_ * kc[sub], 2.0 * res)
-    wlo[sub] = kc[sub] - hw
-    whi[sub] = kc[sub] + hw
-    pwin[sub] = spectra.power_between_pairs(r_s, wlo[sub], whi[sub])
+    lines.kc[sub] = (i_s + np.clip(delta, -0.5, 0.5)) * dk
+    hw = np.maximum(halfwidth_rel * lines.kc[sub], 2.0 * res)
+    lines.wlo[sub] = lines.kc[sub] - hw
+    lines.whi[sub] = lines.kc[sub] + hw
+    lines.pwin[sub] = spectra.power_between_pairs(r_s, lines.wlo[sub], lines.whi[sub])
     # the lines that pass the power test: by band, row, strongest first
-    maybe = cand[~(pwin[cand] < p_min)]
-    maybe = maybe[np.lexsort((-dl[maybe], rows[maybe], band_e[maybe]))]
-    need = np.concatenate((tops, maybe))
-    rlo, rhi, pref = (np.full(n_e, np.nan) for _ in range(3))
-    rlo[need] = np.minimum(k_lo_b[band_e[need]], wlo[need])
-    rhi[need] = np.maximum(k_hi_b[band_e[need]], whi[need])
-    pref[need] = spectra.power_between_pairs(rows[need], rlo[need], rhi[need])
-    best_lam[rows[tops], band_e[tops]] = 1.0 / kc[tops]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        best_conc[rows[tops], band_e[tops]] = np.where(
-            pref[tops] > 0, pwin[tops] / pref[tops], 0.0
-        )
-    # the strongest line of its own window (side lobes and shoulders are not peaks): this
-    # test and the next two do not depend on what was accepted before, so it is done here
-    # for all at once and the loop sees only the lines that pass it
-    if maybe.size:
-        w0 = np.maximum(np.ceil(wlo[maybe] / dk), 0).astype(np.intp)
-        w1 = np.minimum(np.floor(whi[maybe] / dk) + 1, n_lines).astype(np.intp)
-        if (w1 > g.lines).any():
-            raise RuntimeError("peak window beyond the kept spectrum lines")
-        flat = np.concatenate((d2.ravel(), [-np.inf]))
-        base = rows[maybe] * g.lines
-        bounds = np.empty(2 * maybe.size, dtype=np.intp)
-        bounds[0::2] = base + w0
-        bounds[1::2] = base + w1
-        win_max = np.maximum.reduceat(flat, bounds)[0::2]
-        maybe = maybe[~(dl[maybe] < win_max)]
+    maybe = cand[~(lines.pwin[cand] < p_min)]
+    maybe = maybe[np.lexsort((-dl[maybe], rows[maybe], lines.band[maybe]))]
+    return tops, maybe
+
+
+def _strongest_in_window(spectra: SectionSpectra, lines: _Lines, maybe: IntArray
+                         ) -> IntArray:
+    """The entries of ``maybe`` that are the strongest line of their own window (side
+    lobes and shoulders are not peaks). This test does not depend on what was accepted
+    before, so it is done for all at once and the acceptance loop sees only those."""
+    if not maybe.size:
+        return maybe
+    g = spectra.grid
+    dk = g.dk_per_m
+    w0 = np.maximum(np.ceil(lines.wlo[maybe] / dk), 0).astype(np.intp)
+    w1 = np.minimum(np.floor(lines.whi[maybe] / dk) + 1, g.n_lines).astype(np.intp)
+    if (w1 > g.lines).any():
+        raise RuntimeError("peak window beyond the kept spectrum lines")
+    flat = np.concatenate((spectra.density_m3.ravel(), [-np.inf]))
+    base = lines.row[maybe] * g.lines
+    bounds = np.empty(2 * maybe.size, dtype=np.intp)
+    bounds[0::2] = base + w0
+    bounds[1::2] = base + w1
+    win_max = np.maximum.reduceat(flat, bounds)[0::2]
+    return maybe[~(lines.density[maybe] < win_max)]
+
+
+def _accept(spectra: SectionSpectra, lines: _Lines, maybe: IntArray,
+            settings: AnalysisSettings, present: Sequence[tuple[FloatArray, FloatArray]] | None,
+            peaks: list[list[SpectralPeak]]) -> None:
+    """The tests that depend on what was accepted before, in order: at most three peaks
+    per band and row, not inside an accepted peak's window, narrow enough, concentrated
+    enough without the wheel lines; accepted peaks go to ``peaks[row]``."""
+    g = spectra.grid
+    dk, res = g.dk_per_m, g.resolution_per_m
     no_lines = np.zeros(0)
     accepted: dict[int, list[SpectralPeak]] = {}
     current = -1
+    kc, wlo, whi, rlo, rhi = lines.kc, lines.wlo, lines.whi, lines.rlo, lines.rhi
     for j in maybe.tolist():
-        bi = int(band_e[j])
+        bi = int(lines.band[j])
         if bi != current:  # a band is done: its peaks count for the next bands
             for r, acc in accepted.items():
                 peaks[r].extend(acc)
             accepted = {}
             current = bi
-        r = int(rows[j])
+        r = int(lines.row[j])
         acc = accepted.setdefault(r, [])
         if len(acc) >= _MAX_CANDIDATES_PER_BAND:
             continue
         if any(p.window_lo <= kc[j] <= p.window_hi for p in acc + peaks[r]):
             continue  # same peak seen from a neighbouring band
-        d = d2[r]
-        i = int(idx[j])
         allowed = max(settings.peak_max_width_rel * kc[j], 2.5 * res)
-        width = _half_power_width_line(d, i, math.ceil(2.0 * allowed / dk), n_lines, dk)
+        width = _half_power_width_line(spectra.density_m3[r], int(lines.line[j]),
+                                       math.ceil(2.0 * allowed / dk), g.n_lines, dk)
         if width > allowed:
             continue
         pk, pp = present[r] if present is not None else (no_lines, no_lines)
         outside = (pk >= rlo[j]) & (pk <= rhi[j]) & ((pk < wlo[j]) | (pk > whi[j]))
-        denom = pref[j] - float(np.sum(pp[outside]))
-        if denom <= 0 or pwin[j] / denom < settings.concentration_min:
+        denom = lines.pref[j] - float(np.sum(pp[outside]))
+        if denom <= 0 or lines.pwin[j] / denom < settings.concentration_min:
             continue
-        acc.append(
-            SpectralPeak(
-                bi,
-                float(kc[j]),
-                float(wlo[j]),
-                float(whi[j]),
-                float(rlo[j]),
-                float(rhi[j]),
-                float(pwin[j]),
-                float(pref[j]),
-            )
-        )
+        acc.append(SpectralPeak(bi, float(kc[j]), float(wlo[j]), float(whi[j]),
+                                float(rlo[j]), float(rhi[j]), float(lines.pwin[j]),
+                                float(lines.pref[j])))
     for r, acc in accepted.items():
         peaks[r].extend(acc)
-    return peaks, best_lam, best_conc
+
 
 
 @dataclass(frozen=True, eq=False, slots=True)

@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from typing import NamedTuple
+from typing import NamedTuple, overload
 
 import numpy as np
 import scipy.fft
@@ -249,9 +249,10 @@ class RoughnessSpectrum(NamedTuple):
     level_db: FloatArray
 
 
-def band_levels(psd: Psd, bands: ThirdOctaveBands) -> FloatArray:
-    """Levels (dB re 1 µm) of ``bands`` from a PSD."""
-    return level_db(np.maximum(psd.power_between(bands.lo_per_m, bands.hi_per_m), 0.0))
+def band_levels(spectrum: Psd | SectionSpectra, bands: ThirdOctaveBands) -> FloatArray:
+    """Levels (dB re 1 µm) of ``bands`` from a PSD, shape (n_levels,), or from every row
+    of a batch of section spectra, shape (rows, n_levels)."""
+    return level_db(np.maximum(spectrum.power_between(bands.lo_per_m, bands.hi_per_m), 0.0))
 
 
 def third_octave_levels(
@@ -307,27 +308,49 @@ def third_octave_levels(
 def interpolate_peak(psd: Psd, i: int) -> float:
     """Wavenumber (1/m) of the peak at line ``i``, by a parabola through the log PSD."""
     d = psd.density_m3
-    if i <= 0 or i >= d.size - 1:
-        return float(psd.wavenumber_per_m[i])
-    tiny = np.finfo(float).tiny
-    a, b, c = (math.log(max(float(d[j]), tiny)) for j in (i - 1, i, i + 1))
-    den = a - 2.0 * b + c
-    delta = 0.5 * (a - c) / den if den < 0 else 0.0
-    return float((i + max(-0.5, min(0.5, delta))) * psd.dk_per_m)
+    return interpolate_line(d, i, d.size, psd.dk_per_m, float(psd.wavenumber_per_m[i]))
 
 
-def dominant_wavenumber(psd: Psd, k_lo: float, k_hi: float) -> float:
-    """Wavenumber (1/m) of the maximum of ``k·PSD`` in ``[k_lo, k_hi]``; NaN if none.
+@overload
+def dominant_wavenumber(spectrum: Psd, k_lo: float, k_hi: float) -> float: ...
+@overload
+def dominant_wavenumber(spectrum: SectionSpectra, k_lo: float, k_hi: float) -> FloatArray: ...
+def dominant_wavenumber(spectrum: Psd | SectionSpectra, k_lo: float, k_hi: float
+                        ) -> float | FloatArray:
+    """Wavenumber (1/m) of the maximum of ``k·PSD`` in ``[k_lo, k_hi]`` (NaN if no line
+    lies there): of a PSD, shape (), or of every row of a batch of section spectra,
+    shape (rows,).
 
     ``k·PSD`` is the power per relative bandwidth (what a 1/3-octave spectrum
     shows), so a falling roughness background does not always win at the long end.
     """
-    k = psd.wavenumber_per_m
+    if isinstance(spectrum, Psd):
+        return float(_dominant_rows(spectrum.wavenumber_per_m, spectrum.density_m3[None, :],
+                                    spectrum.density_m3.size, spectrum.dk_per_m, k_lo,
+                                    k_hi)[0])
+    g = spectrum.grid
+    if g.lines < g.n_lines:
+        k = g.wavenumber_per_m
+        sel = np.flatnonzero((k >= k_lo) & (k <= k_hi))
+        if sel.size and int(sel[-1]) >= g.lines - 2:
+            raise AnalysisInputError("dominant wavenumber range beyond the kept spectrum lines")
+    return _dominant_rows(g.wavenumber_per_m, spectrum.density_m3, g.n_lines, g.dk_per_m,
+                          k_lo, k_hi)
+
+
+def _dominant_rows(k: FloatArray, d: FloatArray, n_lines: int, dk: float, k_lo: float,
+                   k_hi: float) -> FloatArray:
+    """:func:`dominant_wavenumber` of the rows ``d`` (of ``n_lines`` lines, maybe fewer
+    kept) on lines ``k``."""
     sel = np.flatnonzero((k >= k_lo) & (k <= k_hi))
+    out = np.full(d.shape[0], math.nan)
     if sel.size == 0:
-        return math.nan
-    i = int(sel[np.argmax(k[sel] * psd.density_m3[sel])])
-    return interpolate_peak(psd, i)
+        return out
+    s0, s1 = int(sel[0]), int(sel[-1]) + 1  # k is increasing: sel is a range
+    best = s0 + np.argmax(k[s0:s1] * d[:, s0:s1], axis=1)
+    for r, i in enumerate(best.tolist()):
+        out[r] = interpolate_line(d[r], i, n_lines, dk, float(k[i]))
+    return out
 
 
 def dominant_wavelength(
@@ -350,7 +373,7 @@ def dominant_wavelength(
     """
     h = np.asarray(height_m, dtype=np.float64)
     psd = periodogram(h, dx_m, valid, nfft=fft_length(h.size, zero_padding))
-    return 1.0 / dominant_wavenumber(psd, 1.0 / longest_m, 1.0 / shortest_m)
+    return 1.0 / float(dominant_wavenumber(psd, 1.0 / longest_m, 1.0 / shortest_m))
 
 
 def fft_length(n: int, zero_padding: int) -> int:
@@ -604,6 +627,25 @@ class SectionSpectra:
     density_m3: FloatArray
     cumulative: FloatArray
 
+    @classmethod
+    def of_psd(cls, psd: Psd, grid: SectionGrid) -> SectionSpectra:
+        """A batch of one: the periodogram ``psd`` of one section on ``grid`` (a section
+        with unusable samples is analysed by the same functions as a batch)."""
+        if psd.density_m3.size != grid.n_lines or psd.dk_per_m != grid.dk_per_m:
+            raise AnalysisInputError("the periodogram is not on the section grid")
+        d = psd.density_m3[None, : grid.lines]
+        cum = np.empty((1, grid.lines + 1))
+        cum[:, 0] = 0.0
+        c = cum[:, 1:]
+        np.cumsum(d, axis=1, out=c)
+        c *= grid.dk_per_m
+        return cls(grid, d, cum)
+
+    @property
+    def resolution_per_m(self) -> float:
+        """``1/T`` for a section of length T, 1/m."""
+        return self.grid.resolution_per_m
+
     @property
     def n_rows(self) -> int:
         """Number of sections."""
@@ -677,11 +719,6 @@ def section_spectra(height_m: FloatArray, grid: SectionGrid) -> SectionSpectra:
     return SectionSpectra(grid, dens, cum)
 
 
-def band_levels_rows(spectra: SectionSpectra, bands: ThirdOctaveBands) -> FloatArray:
-    """:func:`band_levels` of every row, shape (rows, n_levels)."""
-    return level_db(np.maximum(spectra.power_between(bands.lo_per_m, bands.hi_per_m), 0.0))
-
-
 def interpolate_line(d: FloatArray, i: int, n_lines: int, dk: float, k_i: float) -> float:
     """:func:`interpolate_peak` on a (possibly truncated) density row of ``n_lines`` lines."""
     if i <= 0 or i >= n_lines - 1:
@@ -690,21 +727,3 @@ def interpolate_line(d: FloatArray, i: int, n_lines: int, dk: float, k_i: float)
     den = a - 2.0 * b + c
     delta = 0.5 * (a - c) / den if den < 0 else 0.0
     return float((i + max(-0.5, min(0.5, delta))) * dk)
-
-
-def dominant_wavenumber_rows(spectra: SectionSpectra, k_lo: float, k_hi: float) -> FloatArray:
-    """:func:`dominant_wavenumber` of every row (NaN if no line lies in the range)."""
-    g = spectra.grid
-    k = g.wavenumber_per_m
-    sel = np.flatnonzero((k >= k_lo) & (k <= k_hi))
-    out = np.full(spectra.n_rows, math.nan)
-    if sel.size == 0:
-        return out
-    if g.lines < g.n_lines and int(sel[-1]) >= g.lines - 2:
-        raise AnalysisInputError("dominant wavenumber range beyond the kept spectrum lines")
-    d = spectra.density_m3
-    s0, s1 = int(sel[0]), int(sel[-1]) + 1  # k is increasing: sel is a range
-    best = s0 + np.argmax(k[s0:s1] * d[:, s0:s1], axis=1)
-    for r, i in enumerate(best.tolist()):
-        out[r] = interpolate_line(d[r], i, g.n_lines, g.dk_per_m, float(k[i]))
-    return out

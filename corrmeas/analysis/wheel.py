@@ -55,13 +55,15 @@ def check_circumference(circumference_m: float, settings: AnalysisSettings) -> f
     return c
 
 
-def harmonic_power(psd: Psd, circumference_m: float, n_max: int) -> tuple[FloatArray, FloatArray]:
-    """Power at each wheel harmonic and the inter-harmonic background, for one spectrum.
+def harmonic_power(spectrum: Psd | SectionSpectra, circumference_m: float, n_max: int
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Power at each wheel harmonic and the inter-harmonic background, of one spectrum or
+    of every row of a batch of section spectra.
 
     Parameters
     ----------
-    psd : Psd
-        Spectrum of one section (or the whole run).
+    spectrum : Psd or SectionSpectra
+        Spectrum of one section (or the whole run), or section spectra (rows).
     circumference_m : float
         Wheel circumference C, m.
     n_max : int
@@ -69,45 +71,22 @@ def harmonic_power(psd: Psd, circumference_m: float, n_max: int) -> tuple[FloatA
 
     Returns
     -------
-    power_m2, background_m2 : ndarray, shape (n_max,)
+    power_m2, background_m2 : ndarray, shape (n_max,) or (rows, n_max)
         Power within ±1.5 resolution lines of ``n/C`` for n = 1..n_max, and the
         mean density at ``(n ± ½)/C`` times the same width.
     """
     n = np.arange(1, n_max + 1, dtype=np.float64)
     k = n / circumference_m
-    hw = LINE_HALFWIDTH_RES * psd.resolution_per_m
-    power = psd.power_between(k - hw, k + hw)
-    hb = 0.5 * psd.resolution_per_m
+    hw = LINE_HALFWIDTH_RES * spectrum.resolution_per_m
+    power = spectrum.power_between(k - hw, k + hw)
+    hb = 0.5 * spectrum.resolution_per_m
     mids_lo = (n - 0.5) / circumference_m
     mids_hi = (n + 0.5) / circumference_m
     dens = (
         0.5
         * (
-            psd.power_between(mids_lo - hb, mids_lo + hb)
-            + psd.power_between(mids_hi - hb, mids_hi + hb)
-        )
-        / (2.0 * hb)
-    )
-    return np.maximum(power, 0.0), np.maximum(dens * 2.0 * hw, 0.0)
-
-
-def harmonic_power_rows(
-    spectra: SectionSpectra, circumference_m: float, n_max: int
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`harmonic_power` of every row of a batch of section spectra, shape (rows, n_max)."""
-    n = np.arange(1, n_max + 1, dtype=np.float64)
-    k = n / circumference_m
-    res = spectra.grid.resolution_per_m
-    hw = LINE_HALFWIDTH_RES * res
-    power = spectra.power_between(k - hw, k + hw)
-    hb = 0.5 * res
-    mids_lo = (n - 0.5) / circumference_m
-    mids_hi = (n + 0.5) / circumference_m
-    dens = (
-        0.5
-        * (
-            spectra.power_between(mids_lo - hb, mids_lo + hb)
-            + spectra.power_between(mids_hi - hb, mids_hi + hb)
+            spectrum.power_between(mids_lo - hb, mids_lo + hb)
+            + spectrum.power_between(mids_hi - hb, mids_hi + hb)
         )
         / (2.0 * hb)
     )
