@@ -167,14 +167,15 @@ CORRUGATION_MATRIX = [
 DIP_CASES = [
     Case("weld", 40, depth_um=200, length_m=0.4, seed=21),
     Case("weld", 100, depth_um=300, length_m=0.6, seed=22),
-    # long welds at tram speed: the geometry filter's high-pass tail behind them once
-    # made them "joints"; joints at speed were once "welds"
+    # long welds at tram speed, joints at speed: judged by the levels beyond the dip (the
+    # geometry filter's high-pass tail behind it) the welds read "joints", the joints "welds"
     Case("weld", 30, depth_um=300, length_m=0.6, seed=25),
     Case("weld", 30, depth_um=150, length_m=1.0, seed=26),
     Case("joint", 30, depth_um=500, length_m=0.8, step_um=100, seed=27),
     Case("joint", 100, depth_um=300, length_m=0.5, step_um=200, seed=28),
-    # in corrugation (welds every 15–25 m of a corrugated stretch): the corrugation once
-    # read as a step between rail ends (every weld a "joint") and added its p-p to the depth
+    # in corrugation (welds every 15–25 m of a corrugated stretch): measured as on plain
+    # rail, the corrugation reads as a step between rail ends (every weld a "joint") and
+    # adds its p-p to the depth
     Case("weld", 40, depth_um=200, length_m=0.4, corr_wavelength_m=0.03, corr_ptp_um=50,
          seed=31),
     Case("weld", 80, depth_um=200, length_m=0.4, corr_wavelength_m=0.04, corr_ptp_um=80,
@@ -183,37 +184,41 @@ DIP_CASES = [
          seed=33),
     Case("joint", 60, depth_um=400, length_m=0.6, step_um=100, corr_wavelength_m=0.04,
          corr_ptp_um=50, seed=34),
-    # short welds in corrugation: the rise taken at the corrugation's period read their own
-    # curvature as a step (92 and 73 µm) and made them joints before session 7
+    # short welds in corrugation: a rise taken at the corrugation's period reads their own
+    # curvature as a step and makes them joints (92 and 73 µm; measured 2026-12-15 on the
+    # 2-core x86_64 CI-class machine)
     Case("weld", 60, depth_um=300, length_m=0.2, corr_wavelength_m=0.05, corr_ptp_um=60,
          seed=6),
     Case("weld", 60, depth_um=200, length_m=0.17, corr_wavelength_m=0.04, corr_ptp_um=50,
          seed=7),
-    # squats in corrugation: the straight edge on the crests read them +25 % and +30 %
+    # squats in corrugation: the straight edge on the crests reads them +25 % and +30 %
+    # (measured 2026-12-15 on the 2-core x86_64 CI-class machine)
     Case("squat", 60, depth_um=200, length_m=0.06, corr_wavelength_m=0.03, corr_ptp_um=50,
          seed=42),
     Case("squat", 60, depth_um=150, length_m=0.08, corr_wavelength_m=0.04, corr_ptp_um=60,
          seed=44),
-    # shallower than 2.5× the corrugation's p-p (the detection threshold there): not found
-    # before the sine was nulled below the threshold
+    # shallower than 2.5× the corrugation's p-p (the detection threshold there): found only
+    # by examining the closing maxima below the threshold with the sine nulled
     Case("squat", 60, depth_um=150, length_m=0.05, corr_wavelength_m=0.06, corr_ptp_um=80,
          seed=46),
     Case("squat", 80, depth_um=120, length_m=0.05, corr_wavelength_m=0.04, corr_ptp_um=80,
          seed=47),
     # 1.25× the corrugation's p-p, on its crests (the wavelength sets the phase at the
-    # squat): they stood out of the troughs by less than the 1.5× asked before session 7
+    # squat): they stand out of the troughs by less than 1.5× (the stand-out asked is 1.2×)
     Case("squat", 40, depth_um=75, length_m=0.05, corr_wavelength_m=0.05996, corr_ptp_um=60,
          seed=61),
     Case("squat", 80, depth_um=75, length_m=0.05, corr_wavelength_m=0.059801, corr_ptp_um=60,
          seed=65),
     # as deep as the corrugation's p-p, on a crest: no closing maximum marks them (found by
-    # notching the corrugation out, session 7)
+    # notching the corrugation out)
     Case("squat", 40, depth_um=60, length_m=0.05, corr_wavelength_m=0.05988, corr_ptp_um=60,
          seed=63),
     Case("squat", 80, depth_um=80, length_m=0.05, corr_wavelength_m=0.039911, corr_ptp_um=80,
          seed=65),
-    # 0.4x the p-p of a deep corrugation, on a crest: the notch's residue (waves longer
-    # than 2 m, 82 % of it) raised the hidden-dip threshold above the squat (session 8)
+    # 0.4x the p-p of a deep corrugation, on a crest: with the corrugation alone notched
+    # out, the residue (82 % of it waves longer than 2 m; measured 2026-12-15 on the 2-core
+    # x86_64 CI-class machine) raises the hidden-dip threshold above the squat, so the
+    # waves longer than the closing element are notched out too
     Case("squat", 40, depth_um=60, length_m=0.05, corr_wavelength_m=0.0399467, corr_ptp_um=150,
          seed=63),
     Case("squat", 40, depth_um=300, length_m=0.04, seed=23),

@@ -126,12 +126,13 @@ def test_squat_shallower_than_the_threshold_in_heavy_corrugation(wavelength_m, p
 @pytest.mark.parametrize("wavelength_m", [0.04, 0.06, 0.1])
 def test_squat_as_deep_as_the_troughs_at_any_phase_of_the_corrugation(wavelength_m, ptp, ratio):
     """A squat 1.0 or 1.25 × the corrugation's p-p deep, 30 or 50 mm long, at six phases
-    of the corrugation. On a crest it stands out of the troughs by less than 1.5 × (4 of
-    these 12 were missed at 1.25 ×), or at 1.0 × not at all: its depth under the closing
-    runs into the next trough's (4 of 12 missed with the 1.2 × stand-out; found by
-    notching the corrugation out). The straight edge laid by the closing of the
-    corrugated profile rested on what the null left of crests far out (0.14 m for a
-    30 mm squat in 100 mm corrugation, one sample from a weld). A squat of 0.4 × the
+    of the corrugation. On a crest it stands out of the troughs by less than 1.5 × (a
+    1.5 × stand-out misses 4 of these 12 at 1.25 ×), or at 1.0 × not at all: its depth
+    under the closing runs into the next trough's (the 1.2 × stand-out alone misses 4 of
+    12; notching the corrugation out finds them). Laid only by the closing of the
+    corrugated profile, the straight edge rests on what the null left of crests far out
+    (0.14 m for a 30 mm squat in 100 mm corrugation, one sample from a weld); the second
+    edge, on the nulled profile, measures the squat. A squat of 0.4 × the
     p-p (60 µm in 150 µm corrugation) is found too: the limit is the least depth of a dip
     (50 µm), as on plain rail, not the corrugation."""
     n = 100_000
@@ -255,7 +256,7 @@ def test_weld_and_joint_inside_corrugation(wavelength_m, ptp_m):
 
     At the 20 mm scale a sine reads 4·A·sin³(π·0.02/λ) as a step between rail ends (80 µm
     for 40 µm p-p at 40 mm: above the 50 µm joint step), and a straight edge on its crests
-    adds its p-p to the depth; both were so before the corrugation was nulled."""
+    adds its p-p to the depth; both hold unless the corrugation is nulled."""
     n = 120_000
     h = _background(n, 12) + sy.corrugation_patch(n, DX, 10.0, 110.0, wavelength_m, ptp_m)
     h += sy.cosine_dip(n, DX, 40.0, 0.8, 0.3e-3)  # weld

@@ -84,10 +84,10 @@ def test_circumference_must_be_resolvable():
 def test_corrugation_next_to_a_wheel_line_keeps_it_out_of_its_narrow_band():
     """A 0.45 m, 15 µm corrugation on a run with an 8th-order wheel polygon (C/8 =
     0.3625 m, 10 µm p-p): the line lies 24 % from the patch's wavenumber, inside the
-    default narrow band (stop band from ±40 %). The two beat in the envelope and the
-    patch failed the persistence test (missed on seeds 4 and 5 at 6, 10 and 16 µm p-p
-    before the band was narrowed around present wheel lines); it is found, measured and
-    bounded as without the polygon, and the polygon is the wheel finding."""
+    default narrow band (stop band from ±40 %). The two beat in the envelope and, with
+    the default band, the patch fails the persistence test (missed on seeds 4 and 5 at
+    6, 10 and 16 µm p-p); with the band narrowed around present wheel lines it is found,
+    measured and bounded as without the polygon, and the polygon is the wheel finding."""
     oor = sy.sine(N, DX, C / 8, 5e-6)
     corr = sy.corrugation_patch(N, DX, 80.0, 140.0, 0.45, 15e-6)
     res = analyse(_run(5, oor, corr), wheel_circumference_m=C)

@@ -118,7 +118,7 @@ def test_the_axles_of_a_rail_share_the_section_grid():
     """Each channel's sections start at multiples of the 5 m hop of its path (the place
     on the rail), whatever its first sample: the two axles (2.5 m apart, i.e. half a
     hop) analyse the same stretches of rail. Counted from each channel's own first
-    sample, they were 2.5 m apart."""
+    sample, they would be 2.5 m apart."""
     sc = parse_scenario(SCENARIO, where="two-axle test")
     fr = sim_frames(sc)
     p = Pipeline(sc.config)

@@ -112,7 +112,7 @@ def test_kill_9_leaves_a_replayable_recording_missing_at_most_the_last_second(tm
 def test_sigterm_mid_run_finishes_the_batch_in_hand_and_closes_cleanly(tmp_path):
     """SIGTERM (and Ctrl-C) ask for a stop: the batch being processed is finished, what is
     queued is processed, the files are closed — every recorded frame is also decoded (a
-    signal raised inside the processing used to leave a batch half decoded)."""
+    signal raised inside the processing could leave a batch half decoded)."""
     run, progress, report = tmp_path / "run.mcap", tmp_path / "progress", tmp_path / "r.json"
     proc = _start_live(tmp_path, "term", 8.0, progress,
                        ["--record", str(run), "--report", str(report)])

@@ -646,7 +646,8 @@ def test_a_status_frame_of_random_bytes_is_counted_not_fatal():
 
 def test_a_frame_overlapping_emitted_samples_is_a_duplicate_not_a_crash():
     """A SampleIndex off the channel's frame grid (corrupt, yet near enough to pass the
-    gate) used to leave a hole of negative size: ValueError (found by the fuzz run)."""
+    gate) is a duplicate, not a hole of negative size and a ValueError (found by the
+    fuzz run)."""
     clean = faults.clean(2.0)
     aba = np.flatnonzero(clean["arbitration_id"] == dbc.ABA_IDS[0])
     bad = clean.copy()

@@ -396,8 +396,8 @@ def test_standing_still_gives_no_geometry_and_no_error(tmp_path, capsys):
 
 
 def test_an_odometer_counting_down_is_bad_payload_and_a_gap_not_kilometres(tmp_path, capsys):
-    """PulseCount only counts up (protocol.md). Counting down (a "negative speed") used to
-    look like a wrap of 2**32 pulses: thousands of km, and a grid of hundreds of GiB."""
+    """PulseCount only counts up (protocol.md). Counting down (a "negative speed") is not
+    taken for a wrap of 2**32 pulses: thousands of km, and a grid of hundreds of GiB."""
     n = int(6 * FS)
     t = np.arange(n) / FS
     fr = _frames_at(np.where((t > 2.0) & (t < 3.0), -5.0, 10.0))
@@ -451,7 +451,7 @@ def test_sample_rate_disagreeing_with_the_configuration_exits_2(run_file, tmp_pa
     assert "daq.sample_rate_hz = 8000" in line
 
 
-# ------------------------------------------------------- found by the fuzz run (fixed)
+# ------------------------------------------------------------------ found by the fuzz run
 
 
 def test_a_chunk_whose_opcode_became_another_record_is_not_skipped(run_file, frames, tmp_path,

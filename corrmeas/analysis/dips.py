@@ -63,7 +63,7 @@ def _run_maxima(D: FloatArray, where: IntArray, n: int) -> tuple[FloatArray, Int
 
     What ``ndimage.maximum``/``maximum_position`` give for the labels of the mask that
     is True at ``where`` (sorted; 1-D: a label is a run), without sorting the whole
-    array; if a run's maximum is not unique ``ndimage`` decides, as before. None if
+    array; if a run's maximum is not unique, ``ndimage`` itself decides. None if
     ``where`` is empty.
     """
     if where.size == 0:
