@@ -775,6 +775,28 @@ def quantise_wavelength(wavelength_m: float) -> float:
     return float(math.exp(round(math.log(wavelength_m) / r) * r))
 
 
+def _narrow_band(x: FloatArray, nk: NarrowKernel, N: int, D: int, dtype: type[np.floating]
+                 ) -> tuple[FloatArray, FloatArray]:
+    """The narrow-band signal of segment ``x`` (every D-th sample) and its analytic
+    amplitude, by one FFT convolution of length ``N``."""
+    from scipy import fft
+
+    n = x.size
+    # the centred kernel is Hermitian (2·lp(n)·e^{iωn}, lp even): its spectrum H is real,
+    # and the real and imaginary parts of the output are two real convolutions, with the
+    # even and the odd part of H
+    He, Ho = nk.spectra(N, dtype)
+    Nd = N // D
+    lines = Nd // 2 + 1
+    R = fft.rfft(np.asarray(x, dtype=dtype), N, workers=1)[:lines]
+    if D > 1:
+        R *= 1.0 / D  # y[j·D] is the inverse FFT of length N/D of the lines below N/(2D)
+    y = fft.irfft(R * He[:lines], Nd, workers=1, overwrite_x=True)[: -(-n // D)]
+    yi = fft.irfft(R * (-1j * Ho[:lines]), Nd, workers=1, overwrite_x=True)[: -(-n // D)]
+    ya = np.hypot(y, yi)
+    return np.asarray(y, dtype=np.float64), ya
+
+
 def narrow_envelope(
     x: FloatArray,
     bad: NDArray[np.int64] | None,
@@ -825,8 +847,6 @@ def narrow_envelope(
     ptp, rms, amplitude : ndarray
     ok_window, ok_amplitude : ndarray of bool
     """
-    from scipy import fft
-
     nk = kernel if isinstance(kernel, NarrowKernel) else NarrowKernel(kernel)
     D = int(decimate)
     n = x.size
@@ -852,19 +872,7 @@ def narrow_envelope(
     N = fft_size(n) if D == 1 else D * fft_size(-(-n // D))
     if nk.size > N:
         raise ConfigError(f"kernel of {nk.size} taps does not fit a {n}-sample segment")
-    # the centred kernel is Hermitian (2·lp(n)·e^{iωn}, lp even): its spectrum H is real,
-    # and the real and imaginary parts of the output are two real convolutions, with the
-    # even and the odd part of H
-    He, Ho = nk.spectra(N, dtype)
-    Nd = N // D
-    lines = Nd // 2 + 1
-    R = fft.rfft(np.asarray(x, dtype=dtype), N, workers=1)[:lines]
-    if D > 1:
-        R *= 1.0 / D  # y[j·D] is the inverse FFT of length N/D of the lines below N/(2D)
-    y = fft.irfft(R * He[:lines], Nd, workers=1, overwrite_x=True)[: -(-n // D)]
-    yi = fft.irfft(R * (-1j * Ho[:lines]), Nd, workers=1, overwrite_x=True)[: -(-n // D)]
-    ya = np.hypot(y, yi)
-    y = np.asarray(y, dtype=np.float64)
+    y, ya = _narrow_band(x, nk, N, D, dtype)
     Wd, Sd = W // D, max(round(S / D), 0)
     if ok_w.any():
         size = 2 * Wd + 1

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -235,8 +236,41 @@ def detect_dips(
     pos = np.concatenate((all_pos[keep], hidden))
     dmax = np.concatenate((all_dmax[keep], D[hidden]))
     forced = np.concatenate((np.zeros(int(keep.sum()), dtype=bool), np.ones(hidden.size, bool)))
-    # local reference: median over the span of the moving RMS (output grid every 0.1 m);
-    # computed only on the grid points the found dips' spans need
+    ref = _local_reference(h0, valid, pos, dx_m, settings)
+    thr = np.maximum(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * ref)
+    seg = _Segment(height_m, valid, D, dx_m, round(0.5 * settings.dip_max_length_m / dx_m),
+                   2 * half_c, settings)
+    # below the threshold: in corrugation (whose troughs raise the reference) a dip that
+    # stands out from the troughs around it is examined with the sine nulled
+    examine = (_stands_out_of_troughs(all_dmax, all_pos, dmax, pos, near) | forced).tolist()
+    out: list[DipCandidate] = []
+    hidden_out: list[DipCandidate] = []
+    for p, dm, r, t, ex, hid in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
+                                    examine, forced.tolist(), strict=True):
+        if not math.isfinite(r):
+            continue
+        if dm < t and not ex:  # (t ≥ the least depth: a hidden dip's may lie below it)
+            continue
+        m = _measure(seg, p, dm, t)
+        if m is None:
+            continue
+        a, b, q, depth, rise = m
+        spd = None
+        if speed_ms is not None and math.isfinite(float(speed_ms[q])):
+            spd = float(speed_ms[q])
+        (hidden_out if hid else out).append(
+            DipCandidate(q + offset, depth, a + offset, b + offset, r, spd, rise))
+    # a hidden dip only adds to what the closing's maxima found, never replaces it
+    return out + [d for d in hidden_out if not any(
+        d.shoulder_a <= o.shoulder_b and o.shoulder_a <= d.shoulder_b for o in out)]
+
+
+def _local_reference(h0: FloatArray, valid: BoolArray, pos: IntArray, dx_m: float,
+                     settings: AnalysisSettings) -> FloatArray:
+    """Per dip at ``pos``, the local reference: the median over ``dip_reference_span_m`` of
+    the moving RMS over ``dip_reference_window_m`` (output grid every 0.1 m), computed only
+    on the grid points the dips' spans need (NaN where none is usable)."""
+    n = h0.size
     n_win = _odd(settings.dip_reference_window_m / dx_m)
     r_step = max(1, round(0.1 / dx_m))
     n_g = -(-n // r_step)  # grid points g = 0, r_step, 2·r_step, … < n
@@ -260,77 +294,77 @@ def detect_dips(
         m2 = window_sum(h0 * h0, first, r_step, count, n_win) / n_win
         g_ok = support_ok(valid, g, hw, hw)
         rms_g[k0:k1] = np.where(g_ok, np.sqrt(np.maximum(m2 - m1 * m1, 0.0)), np.nan)
-    ref = np.array(
+    return np.array(
         [_nanmedian(rms_g[max(c - half_span, 0) : c + half_span + 1]) for c in centre.tolist()]
     )
-    thr = np.maximum(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * ref)
-    out: list[DipCandidate] = []
-    max_half = round(0.5 * settings.dip_max_length_m / dx_m)
-    # below the threshold: in corrugation (whose troughs raise the reference) a dip that
-    # stands out from the troughs around it is examined with the sine nulled
-    examine = (_stands_out_of_troughs(all_dmax, all_pos, dmax, pos, near) | forced).tolist()
-    hidden_out: list[DipCandidate] = []
-    for p, dm, r, t, ex, hid in zip(pos.tolist(), dmax.tolist(), ref.tolist(), thr.tolist(),
-                                    examine, forced.tolist(), strict=True):
-        if not math.isfinite(r):
-            continue
-        below = dm < t  # (t ≥ the least depth: a hidden dip's may lie below it)
-        if below and not ex:
-            continue
-        cand = _straight_edge(height_m, valid, D, p, dm, max_half, 2 * half_c, dx_m)
-        if cand is None:
-            continue
-        a, b, q, depth = cand
-        if (b - a) * dx_m > settings.dip_max_length_m:
-            continue
-        below = below or depth < t
-        # the rise between rail ends: at 20 mm; in corrugation on the rail with the sine
-        # fitted beside the dip taken away, else at the corrugation's period (where the
-        # corrugation reads zero, but a dip a few periods long does not)
-        period = _corrugation_period(height_m, valid, a, b, dx_m)
-        rise_on: FloatArray = height_m
-        lo = max(p - max_half - period, 0)
-        hi = min(p + max_half + period + 1, n)
-        if period and not below and (b - a) * dx_m >= settings.squat_max_length_m \
-                and b - a >= _NULL_PERIODS * period and valid[lo:hi].all():
-            # a weld-length dip many periods long: its depth with the corrugation nulled
-            # by its period's moving mean (which takes < 5 % of the dip)
-            hs = height_m.copy()
-            hs[lo:hi] = _moving_mean(height_m[lo:hi], period)
-            nulled = _straight_edge(hs, valid, D, p, dm, max_half, 2 * half_c, dx_m)
-            if nulled is not None:
-                a, b, q, depth = nulled
-            fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
-            if fit is not None:
-                rise_on, period = fit[0], 0
-        elif period:
-            # a shorter one (a squat, a short weld; the moving mean would take it too), or
-            # one below the threshold: the sine fitted to the rail beside it is taken away
-            fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
-            if fit is None:
-                if below:
-                    continue
-            else:
-                least = settings.dip_min_depth_m  # below it: a trough of the corrugation
-                if below:  # the threshold's rule, on what the fit leaves beside the dip
-                    least = max(least, settings.dip_relative_factor * SQRT8 * fit[1])
-                nulled = _straight_edge_nulled(fit[0], valid, D, p, dm, max_half, 2 * half_c,
-                                               dx_m)
-                if nulled is None or nulled[3] < least:
-                    continue
-                a, b, q, depth = nulled
-                rise_on, period = fit[0], 0
-        elif below:
-            continue
-        spd = None
-        if speed_ms is not None and math.isfinite(float(speed_ms[q])):
-            spd = float(speed_ms[q])
-        (hidden_out if hid else out).append(
-            DipCandidate(q + offset, depth, a + offset, b + offset, r, spd,
-                         _rail_end_rise(rise_on, valid, a, b, q, dx_m, period or None)))
-    # a hidden dip only adds to what the closing's maxima found, never replaces it
-    return out + [d for d in hidden_out if not any(
-        d.shoulder_a <= o.shoulder_b and o.shoulder_a <= d.shoulder_b for o in out)]
+
+
+@dataclass(frozen=True, eq=False)
+class _Segment:
+    """What measuring a dip needs of the segment :func:`detect_dips` examines."""
+
+    height_m: FloatArray
+    valid: BoolArray
+    depth_m: FloatArray  # below the closing
+    dx_m: float
+    max_half: int  # half the longest dip, samples
+    span: int  # the closing's support, samples
+    settings: AnalysisSettings
+
+
+def _measure(seg: _Segment, p: int, dm: float, t: float
+             ) -> tuple[int, int, int, float, float] | None:
+    """Measure the dip whose closing depth ``dm`` peaks at ``p``, against the threshold
+    ``t``: shoulders ``a``, ``b``, deepest point ``q``, depth and rail-end rise; None if it
+    is not a dip (too long, or below the threshold once the corrugation is nulled)."""
+    height_m, valid, dx_m, max_half, s = seg.height_m, seg.valid, seg.dx_m, seg.max_half, \
+        seg.settings
+    cand = _straight_edge(height_m, valid, seg.depth_m, p, dm, max_half, seg.span, dx_m)
+    if cand is None:
+        return None
+    a, b, q, depth = cand
+    if (b - a) * dx_m > s.dip_max_length_m:
+        return None
+    below = dm < t or depth < t
+    # the rise between rail ends: at 20 mm; in corrugation on the rail with the sine
+    # fitted beside the dip taken away, else at the corrugation's period (where the
+    # corrugation reads zero, but a dip a few periods long does not)
+    period = _corrugation_period(height_m, valid, a, b, dx_m)
+    rise_on: FloatArray = height_m
+    lo = max(p - max_half - period, 0)
+    hi = min(p + max_half + period + 1, height_m.size)
+    if period and not below and (b - a) * dx_m >= s.squat_max_length_m \
+            and b - a >= _NULL_PERIODS * period and valid[lo:hi].all():
+        # a weld-length dip many periods long: its depth with the corrugation nulled
+        # by its period's moving mean (which takes < 5 % of the dip)
+        hs = height_m.copy()
+        hs[lo:hi] = _moving_mean(height_m[lo:hi], period)
+        nulled = _straight_edge(hs, valid, seg.depth_m, p, dm, max_half, seg.span, dx_m)
+        if nulled is not None:
+            a, b, q, depth = nulled
+        fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
+        if fit is not None:
+            rise_on, period = fit[0], 0
+    elif period:
+        # a shorter one (a squat, a short weld; the moving mean would take it too), or
+        # one below the threshold: the sine fitted to the rail beside it is taken away
+        fit = _sine_nulled(height_m, valid, a, b, period, dx_m)
+        if fit is None:
+            if below:
+                return None
+        else:
+            least = s.dip_min_depth_m  # below it: a trough of the corrugation
+            if below:  # the threshold's rule, on what the fit leaves beside the dip
+                least = max(least, s.dip_relative_factor * SQRT8 * fit[1])
+            nulled = _straight_edge_nulled(fit[0], valid, seg.depth_m, p, dm, max_half,
+                                           seg.span, dx_m)
+            if nulled is None or nulled[3] < least:
+                return None
+            a, b, q, depth = nulled
+            rise_on, period = fit[0], 0
+    elif below:
+        return None
+    return a, b, q, depth, _rail_end_rise(rise_on, valid, a, b, q, dx_m, period or None)
 
 
 #: Scales (m) at which :func:`_corrugation_period` looks for a periodic component beside a
