@@ -175,14 +175,16 @@ def test_envelopes_only_for_chainable_candidates(seed, monkeypatch):
     lazy = Analyzer(wheel_circumference_m=C)
     lazy.push(p)
     res = lazy.finish()
-    skipped = sum(c.envelope is None for c in lazy._candidates)
-    assert lazy.envelopes_computed == len(lazy._candidates) - skipped
+    skipped = sum(c.envelope is None for c in lazy.candidates)
+    assert lazy.envelopes_computed == len(lazy.candidates) - skipped
     assert skipped >= 5  # the saving is real on rough rail
-    monkeypatch.setattr(Analyzer, "_chainable", lambda self, index, wavelength_m: True)
+    from corrmeas.analysis.corrugation import CandidateTracker
+
+    monkeypatch.setattr(CandidateTracker, "chainable", lambda self, index, wavelength_m: True)
     full = Analyzer(wheel_circumference_m=C)
     full.push(p)
     ref = full.finish()
-    assert full.envelopes_computed == len(full._candidates)
+    assert full.envelopes_computed == len(full.candidates)
     assert res.findings == ref.findings
     assert [f.kind for f in res.findings].count("corrugation") >= 2
 

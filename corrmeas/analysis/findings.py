@@ -367,7 +367,8 @@ class CorrugationCandidate:
     envelope : Envelope or StoredEnvelope or None
         From half a section before to half a section after the section; None for a
         candidate that cannot join a patch of more than one section (no peak of a
-        similar wavelength within two sections: :meth:`Analyzer._chainable`).
+        similar wavelength within two sections:
+        :meth:`~corrmeas.analysis.corrugation.CandidateTracker.chainable`).
     speed_ms : float or None
         Mean speed over the section.
     wheel_row : int
