@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from corrmeas.analysis import AnalysisSettings, Analyzer, Profile
+from corrmeas.analysis import AnalysisSettings, Analyzer, Profile, SpectraSettings
 from corrmeas.analysis import synthetic as sy
 
 BUDGET_SAMPLES_PER_S = 4.0e6
@@ -104,12 +104,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="time this many runs, report best")
     ap.add_argument("--polygon", action="store_true", help="add an 8th-order wheel polygon")
     ap.add_argument("--no-wheel", action="store_true", help="without the wheel circumference")
-    ap.add_argument("--zero-padding", type=int, help="AnalysisSettings.zero_padding (default 4)")
+    ap.add_argument("--zero-padding", type=int,
+                    help="AnalysisSettings.spectra.zero_padding (default 4)")
     ap.add_argument("--dump", type=Path, help="pickle the outputs here (for comparisons)")
     args = ap.parse_args()
     settings = None
     if args.zero_padding is not None:
-        settings = AnalysisSettings(zero_padding=args.zero_padding)
+        settings = AnalysisSettings(spectra=SpectraSettings(zero_padding=args.zero_padding))
 
     t0 = time.perf_counter()
     p = build_profile(args.km, polygon=args.polygon)

@@ -141,7 +141,7 @@ class _ChannelAnalysis:
         if self.next_index is None:
             # the run starts at a multiple of the section hop of the path (the place on
             # the rail): the sections of every channel of a rail fall on the same places
-            hop = round(self.analyzer.settings.section_m / self.dx) // 2  # as the analyzer
+            hop = round(self.analyzer.settings.spectra.section_m / self.dx) // 2  # as the analyzer
             self.next_index = grid.first_index - grid.first_index % hop
         j = self.next_index
         while j < grid.first_index:

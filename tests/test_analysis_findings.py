@@ -5,7 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from corrmeas.analysis import AnalysisSettings, Profile, analyse
+from corrmeas.analysis import (
+    AnalysisSettings,
+    CorrugationSettings,
+    DipSettings,
+    Profile,
+    SpectraSettings,
+    WheelSettings,
+    analyse,
+)
 from corrmeas.analysis import synthetic as sy
 from corrmeas.errors import ConfigError
 
@@ -161,9 +169,9 @@ def test_a_dip_hidden_in_the_troughs_is_a_candidate_and_corrugation_alone_is_not
     for h, expect in ((corr, []), (corr + sy.cosine_dip(n, DX, crest, 0.04, ptp),
                                    [round(crest / DX)])):
         h0 = np.asarray(h)
-        n_close = dp._odd(s.dip_closing_m / DX)
-        D = dp._depth_under_closing(h0, n_close, 0.5 * s.dip_min_depth_m)
-        where = np.flatnonzero(D >= 0.5 * s.dip_min_depth_m)
+        n_close = dp._odd(s.dips.closing_m / DX)
+        D = dp._depth_under_closing(h0, n_close, 0.5 * s.dips.min_depth_m)
+        where = np.flatnonzero(D >= 0.5 * s.dips.min_depth_m)
         all_dmax, all_pos = dp._run_maxima(D, where, n)
         got = dp._hidden_in_corrugation(h0, v, all_pos, all_dmax, (5000, 15000), n_close,
                                         500, s).tolist()
@@ -299,10 +307,16 @@ def test_severity_follows_thresholds():
 
 
 def test_settings_are_validated():
-    with pytest.raises(ConfigError, match="section_m"):
-        AnalysisSettings(section_m=-1.0)
-    with pytest.raises(ConfigError, match="severity_ptp_m"):
-        AnalysisSettings(severity_ptp_m=((1e-6, 2e-6),))
+    with pytest.raises(ConfigError, match=r"AnalysisSettings\.spectra\.section_m must be"):
+        SpectraSettings(section_m=-1.0)
+    with pytest.raises(ConfigError, match=r"corrugation\.severity_ptp_m needs one"):
+        AnalysisSettings(corrugation=CorrugationSettings(severity_ptp_m=((1e-6, 2e-6),)))
+    with pytest.raises(ConfigError, match=r"dips: max_length_m must not exceed closing_m"):
+        DipSettings(max_length_m=3.0)
+    with pytest.raises(ConfigError, match=r"AnalysisSettings\.wheel\.min_dips must be an"):
+        WheelSettings(min_dips=0)
+    with pytest.raises(ConfigError, match=r"AnalysisSettings\.dips must be a DipSettings"):
+        AnalysisSettings(dips=WheelSettings())  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="block_m"):
         AnalysisSettings(block_m=12.3)
 

@@ -115,7 +115,7 @@ def test_batch_section_spectra_equal_the_single_section_functions_bit_for_bit():
     k_hi = np.array([b.k_hi for b in s.bands])
     pw_rows, bg_rows = harmonic_power(batch, c, 58)
     present = [
-        (np.arange(1, 59)[p > s.wheel_snr_min * b] / c, p[p > s.wheel_snr_min * b])
+        (np.arange(1, 59)[p > s.wheel.snr_min * b] / c, p[p > s.wheel.snr_min * b])
         for p, b in zip(pw_rows, bg_rows, strict=True)
     ]
     peaks_rows, lam_rows, conc_rows = spectral_peaks(batch, s.bands, s, present)

@@ -133,10 +133,10 @@ def test_profile_is_validated():
 
 def test_chunked_equals_one_shot_with_partly_valid_sections(run):
     """Sections holding a gap (section_min_valid_fraction < 1) go the single-section way."""
-    from corrmeas.analysis import AnalysisSettings
+    from corrmeas.analysis import AnalysisSettings, SpectraSettings
 
     p, _ = run
-    s = AnalysisSettings(section_min_valid_fraction=0.75)
+    s = AnalysisSettings(spectra=SpectraSettings(min_valid_fraction=0.75))
     one = analyse(p, s, wheel_circumference_m=C)
     an = Analyzer(s, wheel_circumference_m=C)
     sections = []

@@ -3,7 +3,7 @@
 ``logs/mainline-fast`` has roughness near the ISO 3095 limit (−3 dB): the random
 roughness there makes spectral peaks that persist over a few sections and closing
 "dips" of 50–75 µm. Neither is corrugation or a weld; the envelope-persistence test
-(``AnalysisSettings.envelope_cv_max``) and the dip reference (2 m window, factor 2.5)
+(``AnalysisSettings.corrugation.envelope_cv_max``) and the dip reference (2 m window, factor 2.5)
 must reject them while every true patch and dip is still found. ``logs/tram-urban``
 also has an out-of-round wheel (orders 1 and 3): the weak third harmonic must end up
 in the wheel finding, not as rail corrugation.
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corrmeas.analysis import AnalysisSettings, Profile, analyse
+from corrmeas.analysis import AnalysisSettings, CorrugationSettings, Profile, analyse
 from corrmeas.analysis import synthetic as sy
 from corrmeas.cli import main
 
@@ -117,6 +117,7 @@ def test_persistence_threshold_is_what_decides():
     found_any = False
     for seed in range(6):
         h = sy.roughness(n, 1e-3, 10e-6, np.random.default_rng(100 + seed), longest_m=3.0)
-        res = analyse(Profile.from_height(h), AnalysisSettings(envelope_cv_max=10.0))
+        loose = AnalysisSettings(corrugation=CorrugationSettings(envelope_cv_max=10.0))
+        res = analyse(Profile.from_height(h), loose)
         found_any |= any(f.kind == "corrugation" for f in res.findings)
     assert found_any

@@ -11,7 +11,15 @@ from corrmeas.analysis.bands import BandTrace, band_signals
 from corrmeas.analysis.errors import AnalysisInputError
 from corrmeas.analysis.model import DEFAULT_BANDS, Band, Finding
 from corrmeas.analysis.profile import Grid, Profile
-from corrmeas.analysis.settings import GRASSIE_RMS_M, AnalysisSettings
+from corrmeas.analysis.settings import (
+    GRASSIE_RMS_M,
+    AnalysisSettings,
+    CorrugationSettings,
+    DipSettings,
+    FilterSettings,
+    SpectraSettings,
+    WheelSettings,
+)
 from corrmeas.analysis.spectrum import (
     Psd,
     RoughnessSpectrum,
@@ -34,14 +42,19 @@ __all__ = [
     "AnalyzerOutput",
     "Band",
     "BandTrace",
+    "CorrugationSettings",
+    "DipSettings",
+    "FilterSettings",
     "Finding",
     "Grid",
     "Profile",
     "Psd",
     "RoughnessSpectrum",
     "SectionSpectrum",
+    "SpectraSettings",
     "Spectrogram",
     "WheelLines",
+    "WheelSettings",
     "analyse",
     "band_signals",
     "dominant_wavelength",

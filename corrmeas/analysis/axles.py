@@ -8,7 +8,7 @@ findings stay per channel (each axle is measured and reported); this module adds
 finding, the channels of its rail that found the same thing:
 
 * corrugation: a corrugation finding whose dominant wavelength is within
-  ``wavelength_tolerance_rel`` (5 %, the tolerance that joins sections into a patch) and
+  ``corrugation.wavelength_tolerance_rel`` (5 %, the tolerance that joins sections into a patch) and
   whose extent overlaps;
 * weld, joint, squat: a dip finding of any of these kinds (the kind of a borderline dip
   may differ between axles) within ``dip_match_m`` (0.5 m) in chainage;

@@ -382,7 +382,7 @@ def band_kernels(settings: AnalysisSettings, dx_m: float) -> tuple[FloatArray, .
     """The band-pass kernels of ``settings.bands`` at grid step ``dx_m``."""
     return tuple(
         bandpass_kernel(
-            b.k_lo, b.k_hi, dx_m, settings.filter_transition_rel, settings.filter_attenuation_db
+            b.k_lo, b.k_hi, dx_m, settings.filters.transition_rel, settings.filters.attenuation_db
         )
         for b in settings.bands
     )
@@ -892,7 +892,7 @@ def band_traces(
     *,
     block_m: float = 100.0,
 ) -> BandTrace:
-    """Moving p-p and RMS of each band every ``settings.output_step_m`` (0.1 m).
+    """Moving p-p and RMS of each band every ``settings.filters.output_step_m`` (0.1 m).
 
     The same filters and windows as :class:`corrmeas.analysis.Analyzer` (it wraps
     :func:`~corrmeas.analysis.bands.windowed_stats`), without the spectra and
@@ -904,9 +904,10 @@ def band_traces(
     """
     s = settings or AnalysisSettings()
     dx = profile.dx_m
-    step = round(s.output_step_m / dx)
-    if step < 1 or abs(step * dx - s.output_step_m) > 1e-6 * s.output_step_m:
-        raise ConfigError(f"output_step_m={s.output_step_m} is not a multiple of dx_m={dx}")
+    step = round(s.filters.output_step_m / dx)
+    if step < 1 or abs(step * dx - s.filters.output_step_m) > 1e-6 * s.filters.output_step_m:
+        raise ConfigError(f"filters.output_step_m={s.filters.output_step_m} is not a multiple "
+                          f"of dx_m={dx}")
     kernels = band_kernels(s, dx)
     halves = tuple(round(0.5 * b.window_m / dx) for b in s.bands)
     margin = max(k.size // 2 + w for k, w in zip(kernels, halves, strict=True)) + 1

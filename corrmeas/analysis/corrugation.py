@@ -71,19 +71,19 @@ class CandidateTracker:
             self._wavelengths.setdefault(index, []).append(1.0 / pk.wavenumber_per_m)
 
     def chainable(self, index: int, wavelength_m: float) -> bool:
-        """Whether a candidate can belong to a patch of ``min_sections`` > 1 sections.
+        """Whether a candidate can belong to a patch of ``corrugation.min_sections`` > 1 sections.
 
         :func:`~corrmeas.analysis.findings.classify_corrugation` joins a candidate to a
         chain whose last member lies at most two sections before it and whose median
-        wavelength is within ``wavelength_tolerance_rel`` (tol) of its own. Adding a
+        wavelength is within ``corrugation.wavelength_tolerance_rel`` (tol) of its own. Adding a
         member moves the median towards it, never past it, so consecutive members
         differ by less than 2·tol/(1 − tol) in wavelength. A candidate with no other
         peak within two sections and 4·tol of its wavelength can only stand alone,
         and its envelope (the costly part of a candidate) is never read.
         """
-        if self.settings.min_sections <= 1:
+        if self.settings.corrugation.min_sections <= 1:
             return True
-        r = 1.0 + 4.0 * self.settings.wavelength_tolerance_rel
+        r = 1.0 + 4.0 * self.settings.corrugation.wavelength_tolerance_rel
         for j in (index - 2, index - 1, index + 1, index + 2):
             for lam in self._wavelengths.get(j, ()):
                 if wavelength_m <= r * lam and lam <= r * wavelength_m:
@@ -133,7 +133,8 @@ class CandidateTracker:
         nk = self._narrow_kernel(wavelength_m, wheel_k)
         w = plan.half_windows[band]
         smooth = max(round(wavelength_m / plan.dx), 1)  # amplitude averaged over 2 λ
-        d = envelope_decimation(wavelength_m, plan.dx, plan.step, w) if s.envelope_decimate else 1
+        d = (envelope_decimation(wavelength_m, plan.dx, plan.step, w)
+             if s.corrugation.envelope_decimate else 1)
         first = start - 2 * plan.quarter
         centres = np.arange(first, start + 6 * plan.quarter, plan.step, dtype=np.intp)
         margin = nk.size // 2 + max(w, smooth) + 1
@@ -160,14 +161,14 @@ class CandidateTracker:
         s = self.settings
         plan = self.plan
         lam = quantise_wavelength(wavelength_m)
-        hw, tr = s.narrow_halfwidth_rel, s.narrow_transition_rel
+        hw, tr = s.corrugation.narrow_halfwidth_rel, s.corrugation.narrow_transition_rel
         k = 1.0 / wavelength_m
         near = [g for g in (abs(kw / k - 1.0) for kw in wheel_k) if 0.1 < g < hw + 0.5 * tr]
         if near:
             tr2 = 0.5 * tr
             hw2 = min(near) - 0.5 * tr2 - 0.02
             if hw2 >= 0.1:
-                nk = narrow_kernel(lam, plan.dx, hw2, tr2, s.narrow_attenuation_db)
+                nk = narrow_kernel(lam, plan.dx, hw2, tr2, s.corrugation.narrow_attenuation_db)
                 if nk.size // 2 <= plan.env_kernel_half:
                     return nk
-        return narrow_kernel(lam, plan.dx, hw, tr, s.narrow_attenuation_db)
+        return narrow_kernel(lam, plan.dx, hw, tr, s.corrugation.narrow_attenuation_db)

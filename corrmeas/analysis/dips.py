@@ -1,11 +1,11 @@
 """Isolated dips: welds, joints and squats (detection, straight-edge measurement, kind).
 
 A morphological closing with a 2 m flat element bridges every dip shorter than 2 m;
-where the closing lies above the profile by more than ``dip_min_depth_m`` and by more
-than ``dip_relative_factor`` × the local equivalent p-p (2√2 × median moving RMS over
+where the closing lies above the profile by more than ``dips.min_depth_m`` and by more
+than ``dips.relative_factor`` × the local equivalent p-p (2√2 × median moving RMS over
 10 m) there is a dip. It is measured straight-edge style (the bitangent across it: the
 shoulders, the depth below it, the length between the shoulders) and is a squat if
-shorter than ``squat_max_length_m``, else a weld, or a joint if the rail ends meeting
+shorter than ``dips.squat_max_length_m``, else a weld, or a joint if the rail ends meeting
 at its bottom differ in height. Inside corrugation the corrugation is nulled first
 (its period's moving mean, or the sine fitted beside the dip), and a dip below the
 threshold that stands out of the corrugation's troughs, or hides in them (found with the
@@ -36,8 +36,8 @@ IntArray = NDArray[np.intp]
 
 def dip_margin(settings: AnalysisSettings, dx_m: float) -> int:
     """Samples of context :func:`detect_dips` needs either side of its core."""
-    n_close = round(settings.dip_closing_m / dx_m)
-    ref = round((0.5 * settings.dip_reference_span_m + settings.dip_reference_window_m) / dx_m)
+    n_close = round(settings.dips.closing_m / dx_m)
+    ref = round((0.5 * settings.dips.reference_span_m + settings.dips.reference_window_m) / dx_m)
     return int(max(2 * n_close + 2, ref + 2))
 
 
@@ -216,17 +216,17 @@ def detect_dips(
     if not valid.any():  # a gap: nothing to find (and nothing to compute)
         return []
     h0 = np.where(valid, height_m, 0.0)
-    n_close = _odd(settings.dip_closing_m / dx_m)
+    n_close = _odd(settings.dips.closing_m / dx_m)
     half_c = n_close // 2
-    D = _depth_under_closing(h0, n_close, 0.5 * settings.dip_min_depth_m)
+    D = _depth_under_closing(h0, n_close, 0.5 * settings.dips.min_depth_m)
     # where the mask "closing support usable and depth ≥ half the least depth" is True
-    where = np.flatnonzero(D >= 0.5 * settings.dip_min_depth_m)
+    where = np.flatnonzero(D >= 0.5 * settings.dips.min_depth_m)
     where = where[_support_everywhere(valid, 2 * half_c)[where]]
     found = _run_maxima(D, where, n)
     if found is None:
         return []
     all_dmax, all_pos = found
-    keep = (all_dmax >= settings.dip_min_depth_m) & (all_pos >= core[0]) & (all_pos < core[1])
+    keep = (all_dmax >= settings.dips.min_depth_m) & (all_pos >= core[0]) & (all_pos < core[1])
     near = round(_STANDOUT_NEAR_M / dx_m)  # the troughs around a maximum
     # in corrugation, dips hidden in a trough's closing (on a crest, as deep as the p-p)
     hidden = _hidden_in_corrugation(h0, valid, all_pos, all_dmax, core, n_close, near,
@@ -237,8 +237,8 @@ def detect_dips(
     dmax = np.concatenate((all_dmax[keep], D[hidden]))
     forced = np.concatenate((np.zeros(int(keep.sum()), dtype=bool), np.ones(hidden.size, bool)))
     ref = _local_reference(h0, valid, pos, dx_m, settings)
-    thr = np.maximum(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * ref)
-    seg = _Segment(height_m, valid, D, dx_m, round(0.5 * settings.dip_max_length_m / dx_m),
+    thr = np.maximum(settings.dips.min_depth_m, settings.dips.relative_factor * SQRT8 * ref)
+    seg = _Segment(height_m, valid, D, dx_m, round(0.5 * settings.dips.max_length_m / dx_m),
                    2 * half_c, settings)
     # below the threshold: in corrugation (whose troughs raise the reference) a dip that
     # stands out from the troughs around it is examined with the sine nulled
@@ -267,15 +267,15 @@ def detect_dips(
 
 def _local_reference(h0: FloatArray, valid: BoolArray, pos: IntArray, dx_m: float,
                      settings: AnalysisSettings) -> FloatArray:
-    """Per dip at ``pos``, the local reference: the median over ``dip_reference_span_m`` of
-    the moving RMS over ``dip_reference_window_m`` (output grid every 0.1 m), computed only
+    """Per dip at ``pos``, the local reference: the median over ``dips.reference_span_m`` of
+    the moving RMS over ``dips.reference_window_m`` (output grid every 0.1 m), computed only
     on the grid points the dips' spans need (NaN where none is usable)."""
     n = h0.size
-    n_win = _odd(settings.dip_reference_window_m / dx_m)
+    n_win = _odd(settings.dips.reference_window_m / dx_m)
     r_step = max(1, round(0.1 / dx_m))
     n_g = -(-n // r_step)  # grid points g = 0, r_step, 2·r_step, … < n
     hw = n_win // 2
-    half_span = max(1, round(0.5 * settings.dip_reference_span_m / dx_m / r_step))
+    half_span = max(1, round(0.5 * settings.dips.reference_span_m / dx_m / r_step))
     centre = np.clip(np.round(pos / r_step).astype(np.intp), 0, n_g - 1)
     need = np.zeros(n_g, dtype=bool)
     for c in centre.tolist():
@@ -323,7 +323,7 @@ def _measure(seg: _Segment, p: int, dm: float, t: float
     if cand is None:
         return None
     a, b, q, depth = cand
-    if (b - a) * dx_m > s.dip_max_length_m:
+    if (b - a) * dx_m > s.dips.max_length_m:
         return None
     below = dm < t or depth < t
     # the rise between rail ends: at 20 mm; in corrugation on the rail with the sine
@@ -333,7 +333,7 @@ def _measure(seg: _Segment, p: int, dm: float, t: float
     rise_on: FloatArray = height_m
     lo = max(p - max_half - period, 0)
     hi = min(p + max_half + period + 1, height_m.size)
-    if period and not below and (b - a) * dx_m >= s.squat_max_length_m \
+    if period and not below and (b - a) * dx_m >= s.dips.squat_max_length_m \
             and b - a >= _NULL_PERIODS * period and valid[lo:hi].all():
         # a weld-length dip many periods long: its depth with the corrugation nulled
         # by its period's moving mean (which takes < 5 % of the dip)
@@ -353,9 +353,9 @@ def _measure(seg: _Segment, p: int, dm: float, t: float
             if below:
                 return None
         else:
-            least = s.dip_min_depth_m  # below it: a trough of the corrugation
+            least = s.dips.min_depth_m  # below it: a trough of the corrugation
             if below:  # the threshold's rule, on what the fit leaves beside the dip
-                least = max(least, s.dip_relative_factor * SQRT8 * fit[1])
+                least = max(least, s.dips.relative_factor * SQRT8 * fit[1])
             nulled = _straight_edge_nulled(fit[0], valid, seg.depth_m, p, dm, max_half,
                                            seg.span, dx_m)
             if nulled is None or nulled[3] < least:
@@ -528,7 +528,7 @@ def _hidden_in_corrugation(h: FloatArray, v: BoolArray, all_pos: IntArray,
         Dr = ndimage.grey_closing(r, size=size, mode="nearest")
         Dr -= r
         rms = float(np.sqrt(np.mean(r * r)))
-        thr = max(settings.dip_min_depth_m, settings.dip_relative_factor * SQRT8 * rms)
+        thr = max(settings.dips.min_depth_m, settings.dips.relative_factor * SQRT8 * rms)
         found = _run_maxima(Dr, np.flatnonzero(Dr >= thr), Dr.size)
         if found is None:  # nothing reaches it
             continue
@@ -787,10 +787,10 @@ def _rail_end_rise(h: FloatArray, v: BoolArray, a: int, b: int, q: int, dx_m: fl
 def dip_kind(d: DipCandidate, dx_m: float, settings: AnalysisSettings) -> Kind:
     """Squat if short, joint if weld-length with a step between the rail ends at its
     bottom (:attr:`DipCandidate.rise_m`), else weld."""
-    if d.length_m(dx_m) < settings.squat_max_length_m:
+    if d.length_m(dx_m) < settings.dips.squat_max_length_m:
         return "squat"
     if math.isfinite(d.rise_m) and d.rise_m >= max(
-        settings.joint_min_step_m, settings.joint_step_rel * d.depth_m
+        settings.dips.joint_min_step_m, settings.dips.joint_step_rel * d.depth_m
     ):
         return "joint"
     return "weld"
@@ -816,7 +816,7 @@ def periodic_dips(
 ) -> BoolArray:
     """Which dips repeat one or two circumferences apart (the impacts of a wheel flat).
 
-    Returns all False unless at least ``wheel_min_dips`` dips are periodic.
+    Returns all False unless at least ``wheel.min_dips`` dips are periodic.
     """
     n = len(dips)
     flags = np.zeros(n, dtype=bool)
@@ -824,13 +824,13 @@ def periodic_dips(
         return flags
     x = np.array([d.index for d in dips], dtype=np.float64) * dx_m
     for m in (1, 2):
-        tol = settings.wheel_period_tol_rel * m * circumference_m
+        tol = settings.wheel.period_tol_rel * m * circumference_m
         target = x + m * circumference_m
         j = np.searchsorted(x, target - tol)
         hit = (j < n) & (np.abs(x[np.minimum(j, n - 1)] - target) <= tol)
         flags |= hit
         flags[j[hit]] = True
-    if flags.sum() < settings.wheel_min_dips:
+    if flags.sum() < settings.wheel.min_dips:
         flags[:] = False
     return flags
 
@@ -856,7 +856,7 @@ def dip_findings(
                 rms_um=None,
                 depth_um=d.depth_m * M_TO_UM,
                 length_m=d.length_m(grid.dx_m),
-                severity=severity_of(d.depth_m, *settings.dip_severity_m),
+                severity=severity_of(d.depth_m, *settings.dips.severity_m),
                 path_start_m=grid.x(d.shoulder_a),
                 path_end_m=grid.x(d.shoulder_b),
                 speed_ms=d.speed_ms,

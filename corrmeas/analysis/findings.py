@@ -1,9 +1,9 @@
 """Classification into findings: corrugation patches, isolated dips, wheel defects.
 
 Corrugation
-    Per section, a narrow spectral peak holding at least ``concentration_min`` of
+    Per section, a narrow spectral peak holding at least ``corrugation.concentration_min`` of
     its band's power within ±10 % of its wavenumber and an equivalent
-    peak-to-peak ``2√2·√P`` of at least ``corrugation_min_ptp_m``; wheel-related
+    peak-to-peak ``2√2·√P`` of at least ``corrugation.min_ptp_m``; wheel-related
     line power is removed first (see :mod:`corrmeas.analysis.wheel`). Consecutive
     sections whose peaks agree within ±5 % form a patch; its ends are where the
     amplitude of a narrow (analytic) band-pass around the peak falls below half
@@ -13,12 +13,12 @@ Corrugation
 Isolated dips (weld, joint, squat) — :mod:`corrmeas.analysis.dips`
     A morphological closing with a 2 m flat element bridges every dip shorter
     than 2 m; where the closing lies above the profile by more than
-    ``dip_min_depth_m`` and by more than ``dip_relative_factor`` × the local
+    ``dips.min_depth_m`` and by more than ``dips.relative_factor`` × the local
     equivalent p-p (2√2 × median moving RMS over 10 m) there is a dip. It is then
     measured straight-edge style: the line resting on the profile across the dip
     (the bitangent, found by alternating tangent searches) touches the shoulders;
     the depth is the greatest deviation below it, the length the distance between
-    the shoulders. Shorter than ``squat_max_length_m`` → squat; else weld, or joint
+    the shoulders. Shorter than ``dips.squat_max_length_m`` → squat; else weld, or joint
     if the rail ends meeting at its bottom differ in height (a sharp step there).
 
 Wheel
@@ -149,10 +149,10 @@ def spectral_peaks(
     section is a batch of one: :meth:`SectionSpectra.of_psd`).
 
     Per row and band, the local maxima of the density, strongest first, are tested in
-    order: window power at least that of ``corrugation_min_ptp_m``; not inside the
+    order: window power at least that of ``corrugation.min_ptp_m``; not inside the
     window of a peak accepted before (from a neighbouring band); the strongest line of
     its own window (side lobes and shoulders are not peaks); half-power width within
-    ``peak_max_width_rel``; concentrated enough once the wheel lines present outside its
+    ``corrugation.peak_max_width_rel``; concentrated enough once the wheel lines present outside its
     window are left out of the band power. The tests that do not depend on what was
     accepted before are done for all rows at once; rows do not influence each other.
 
@@ -182,8 +182,9 @@ def spectral_peaks(
     lines = _band_maxima(spectra, bands) if nr else None
     if lines is None:
         return peaks, best_lam, best_conc
-    p_min = (settings.corrugation_min_ptp_m / SQRT8) ** 2
-    tops, maybe = _window_powers(spectra, lines, settings.concentration_halfwidth_rel, p_min)
+    p_min = (settings.corrugation.min_ptp_m / SQRT8) ** 2
+    tops, maybe = _window_powers(spectra, lines,
+                                 settings.corrugation.concentration_halfwidth_rel, p_min)
     need = np.concatenate((tops, maybe))
     k_lo_b = np.array([b.k_lo for b in bands])
     k_hi_b = np.array([b.k_hi for b in bands])
@@ -335,7 +336,7 @@ def _accept(spectra: SectionSpectra, lines: _Lines, maybe: IntArray,
             continue
         if any(p.window_lo <= kc[j] <= p.window_hi for p in acc + peaks[r]):
             continue  # same peak seen from a neighbouring band
-        allowed = max(settings.peak_max_width_rel * kc[j], 2.5 * res)
+        allowed = max(settings.corrugation.peak_max_width_rel * kc[j], 2.5 * res)
         width = _half_power_width_line(spectra.density_m3[r], int(lines.line[j]),
                                        math.ceil(2.0 * allowed / dk), g.n_lines, dk)
         if width > allowed:
@@ -343,7 +344,7 @@ def _accept(spectra: SectionSpectra, lines: _Lines, maybe: IntArray,
         pk, pp = present[r] if present is not None else (no_lines, no_lines)
         outside = (pk >= rlo[j]) & (pk <= rhi[j]) & ((pk < wlo[j]) | (pk > whi[j]))
         denom = lines.pref[j] - float(np.sum(pp[outside]))
-        if denom <= 0 or lines.pwin[j] / denom < settings.concentration_min:
+        if denom <= 0 or lines.pwin[j] / denom < settings.corrugation.concentration_min:
             continue
         acc.append(SpectralPeak(bi, float(kc[j]), float(wlo[j]), float(whi[j]),
                                 float(rlo[j]), float(rhi[j]), float(lines.pwin[j]),
@@ -409,7 +410,7 @@ def corrected_peak(
     """Window power and concentration of a candidate with wheel-related power removed.
 
     The wheel-related lines present in the section are subtracted; where the
-    section's line power exceeds ``wheel_excess`` × the line's run median (a
+    section's line power exceeds ``wheel.excess`` × the line's run median (a
     corrugation on top of a wheel line) only the median is subtracted.
 
     Returns
@@ -422,8 +423,8 @@ def corrected_peak(
         row = cand.wheel_row
         power = wheel.power_m2[row]
         med = wheel.lines.median_power_m2
-        present = (power > settings.wheel_snr_min * wheel.background_m2[row]) & wheel.lines.related
-        share = np.where(power <= settings.wheel_excess * med, power, med)
+        present = (power > settings.wheel.snr_min * wheel.background_m2[row]) & wheel.lines.related
+        share = np.where(power <= settings.wheel.excess * med, power, med)
         kn = wheel.lines.wavenumber_per_m
         in_win = present & (kn >= p.window_lo) & (kn <= p.window_hi)
         in_ref = present & (kn >= p.ref_lo) & (kn <= p.ref_hi)
@@ -460,12 +461,12 @@ def classify_corrugation(
     list of Finding
         Kind "corrugation".
     """
-    p_min = (settings.corrugation_min_ptp_m / SQRT8) ** 2
+    p_min = (settings.corrugation.min_ptp_m / SQRT8) ** 2
     # best accepted candidate per (section, band)
     best: dict[tuple[int, int], tuple[float, CorrugationCandidate]] = {}
     for c in candidates:
         pw, conc = corrected_peak(c, wheel, settings)
-        if pw < p_min or conc < settings.concentration_min:
+        if pw < p_min or conc < settings.corrugation.concentration_min:
             continue
         key = (c.section, c.peak.band)
         if key not in best or pw > best[key][0]:
@@ -476,7 +477,7 @@ def classify_corrugation(
 
     closed: list[list[CorrugationCandidate]] = []
     open_chains: list[list[CorrugationCandidate]] = []
-    tol = settings.wavelength_tolerance_rel
+    tol = settings.corrugation.wavelength_tolerance_rel
     for sec in sorted(by_section):
         # a chain may skip one section (e.g. one whose spectrum a squat spoiled)
         alive = [ch for ch in open_chains if ch[-1].section >= sec - 2]
@@ -499,7 +500,7 @@ def classify_corrugation(
 
     findings: list[Finding] = []
     for ch in chains:
-        if len(ch) >= settings.min_sections:
+        if len(ch) >= settings.corrugation.min_sections:
             findings.extend(_patch_findings(ch, grid, section_samples, settings))
     return findings
 
@@ -568,7 +569,7 @@ def _patch_findings(
     core[3 * q : 3 * q + 2 * q * n_sections] = True
     if not (core & ok_a).any():
         return []
-    thr = settings.envelope_threshold_rel * float(np.median(amp[core & ok_a]))
+    thr = settings.corrugation.envelope_threshold_rel * float(np.median(amp[core & ok_a]))
     above = ok_a & (amp >= thr)
     lam = float(np.median([c.wavelength_m for c in chain]))
     bi = band_of(lam, settings.bands)
@@ -593,21 +594,21 @@ def _patch_findings(
             f1 = i1 + float((amp[i1] - thr) / (amp[i1] - amp[i1 + 1]))
         x_a = grid.x(first + f0 * step)
         x_b = grid.x(first + f1 * step)
-        if x_b - x_a < settings.min_patch_length_m:
+        if x_b - x_a < settings.corrugation.min_patch_length_m:
             continue
         inner = ok & (xs >= x_a + 0.5 * win) & (xs <= x_b - 0.5 * win)
         if inner.sum() < 3:
             inner = ok & (xs >= x_a) & (xs <= x_b)
         if not inner.any():
             continue
-        if _envelope_cv(amp[inner & ok_a]) > settings.envelope_cv_max:
+        if _envelope_cv(amp[inner & ok_a]) > settings.corrugation.envelope_cv_max:
             continue  # not persistent: a random-roughness peak, not corrugation
         ptp_m = float(np.median(ptp[inner]))
         rms_m = float(np.median(rms[inner]))
         c_a, c_b = grid.chainage(first + f0 * step), grid.chainage(first + f1 * step)
         sev: Severity = "low"
         if bi is not None:
-            sev = severity_of(ptp_m, *settings.severity_ptp_m[bi])
+            sev = severity_of(ptp_m, *settings.corrugation.severity_ptp_m[bi])
         out.append(
             Finding(
                 rail=grid.rail,
@@ -674,7 +675,7 @@ def wheel_findings(
         cols = np.flatnonzero(rel)  # only the related lines' columns (read from the run's files)
         present: BoolArray = np.asarray(
             (np.asarray(wheel.power_m2[:, cols])
-             > settings.wheel_snr_min * np.asarray(wheel.background_m2[:, cols])).any(axis=1),
+             > settings.wheel.snr_min * np.asarray(wheel.background_m2[:, cols])).any(axis=1),
             dtype=bool)
         starts = [int(s) for s in evidence.section_starts[present]]
         speeds = [
@@ -682,7 +683,7 @@ def wheel_findings(
             for s, p in zip(evidence.section_speed, list(present), strict=False)
             if p and s is not None
         ]
-        if SQRT8 * math.sqrt(p_total) < settings.corrugation_min_ptp_m and not flat_dips:
+        if SQRT8 * math.sqrt(p_total) < settings.corrugation.min_ptp_m and not flat_dips:
             return []
     elif not flat_dips:
         return []
@@ -704,9 +705,9 @@ def wheel_findings(
     sev: Severity = "low"
     ptp = SQRT8 * math.sqrt(p_total) if spectral else None
     if ptp is not None and bi is not None:
-        sev = severity_of(ptp, *settings.severity_ptp_m[bi])
+        sev = severity_of(ptp, *settings.corrugation.severity_ptp_m[bi])
     if depth is not None:
-        sev_d = severity_of(depth, *settings.dip_severity_m)
+        sev_d = severity_of(depth, *settings.dips.severity_m)
         order = ("low", "medium", "high")
         sev = sev if order.index(sev) >= order.index(sev_d) else sev_d
     return [
@@ -739,7 +740,7 @@ def attribute_wheel_harmonics(
 
     Only when the run has a wheel finding (the wheel is known to be out of round):
     a weaker harmonic of it can stand out of the roughness over a short stretch and
-    pass every corrugation test there. See ``AnalysisSettings.wheel_patch_max_order``.
+    pass every corrugation test there. See ``AnalysisSettings.wheel.patch_max_order``.
     """
     wheel = [i for i, f in enumerate(findings) if f.kind == "wheel"]
     if not wheel or circumference_m is None:
@@ -750,8 +751,8 @@ def attribute_wheel_harmonics(
         lam = f.dominant_wavelength_m
         if f.kind == "corrugation" and lam is not None and lam > 0:
             n = round(circumference_m / lam)
-            if (1 <= n <= settings.wheel_patch_max_order
-                    and abs(lam * n / circumference_m - 1.0) < settings.wheel_period_tol_rel):
+            if (1 <= n <= settings.wheel.patch_max_order
+                    and abs(lam * n / circumference_m - 1.0) < settings.wheel.period_tol_rel):
                 extra.add(n)
                 continue
         out.append(f)

@@ -40,9 +40,10 @@ def highest_wavenumber(
     dk = 1.0 / padded_m
     k_band = max(b.k_hi for b in s.bands) + dk
     ks = [
-        k_band * (1.0 + s.concentration_halfwidth_rel) + 2.0 * res,
-        k_band + 2.0 * max(s.peak_max_width_rel * k_band, 2.5 * res),
-        float(third_octave_bands(s.third_octave_shortest_m, s.third_octave_longest_m).hi_per_m[-1]),
+        k_band * (1.0 + s.corrugation.concentration_halfwidth_rel) + 2.0 * res,
+        k_band + 2.0 * max(s.corrugation.peak_max_width_rel * k_band, 2.5 * res),
+        float(third_octave_bands(s.spectra.third_octave_shortest_m,
+                                 s.spectra.third_octave_longest_m).hi_per_m[-1]),
     ]
     if circumference_m is not None:
         n_max = max_order(circumference_m, s)
@@ -101,9 +102,9 @@ class Plan:
 
     @classmethod
     def make(cls, s: AnalysisSettings, dx: float, circumference_m: float | None = None) -> Plan:
-        step = samples_of(s.output_step_m, dx, "output_step_m")
-        sec = samples_of(s.section_m, dx, "section_m")
-        quarter = samples_of(s.section_m / 4, dx, "section_m/4")
+        step = samples_of(s.filters.output_step_m, dx, "filters.output_step_m")
+        sec = samples_of(s.spectra.section_m, dx, "spectra.section_m")
+        quarter = samples_of(s.spectra.section_m / 4, dx, "spectra.section_m/4")
         block = samples_of(s.block_m, dx, "block_m")
         kernels = band_kernels(s, dx)
         half_windows = tuple(round(0.5 * b.window_m / dx) for b in s.bands)
@@ -114,9 +115,9 @@ class Plan:
             analytic_kernel(
                 longest,
                 dx,
-                s.narrow_halfwidth_rel,
-                s.narrow_transition_rel,
-                s.narrow_attenuation_db,
+                s.corrugation.narrow_halfwidth_rel,
+                s.corrugation.narrow_transition_rel,
+                s.corrugation.narrow_attenuation_db,
             ).size
             // 2
         )
@@ -129,7 +130,7 @@ class Plan:
         env_before = 6 * quarter + env_ctx
         env_after = 6 * quarter + env_ctx
         dm = dip_margin(s, dx)
-        nfft = fft_length(sec, s.zero_padding)
+        nfft = fft_length(sec, s.spectra.zero_padding)
         fdt = np.float32 if s.fft_float32 else np.float64
         return cls(
             dx=dx,

@@ -4,7 +4,7 @@ corrugation peak candidates of every 10 m section (50 % overlap).
 The fully usable sections of a block are one batch
 (:func:`~corrmeas.analysis.spectrum.section_spectra`, bit for bit the single-section
 :func:`~corrmeas.analysis.spectrum.periodogram`); a section holding unusable samples (only
-with ``section_min_valid_fraction`` < 1) is a batch of one
+with ``spectra.min_valid_fraction`` < 1) is a batch of one
 (:meth:`~corrmeas.analysis.spectrum.SectionSpectra.of_psd`). Every batch goes through the
 same functions.
 """
@@ -67,8 +67,8 @@ class SectionAnalysis:
         self.grid = grid
         self.circumference_m = circumference_m
         self.tracker = tracker
-        self._levels = third_octave_bands(settings.third_octave_shortest_m,
-                                          settings.third_octave_longest_m)
+        self._levels = third_octave_bands(settings.spectra.third_octave_shortest_m,
+                                          settings.spectra.third_octave_longest_m)
         # per valid section, on disk (RowStore): the run's length does not grow memory
         n_wheel = 0 if circumference_m is None else max_order(circumference_m, settings)
         self._wheel_power = RowStore(n_wheel)
@@ -105,7 +105,7 @@ class SectionAnalysis:
         counts = blk.valid_count(st_arr, n)
         full = counts == n
         analysed = [
-            int(c) / n >= s.section_min_valid_fraction and int(c) >= 3 for c in counts.tolist()
+            int(c) / n >= s.spectra.min_valid_fraction and int(c) >= 3 for c in counts.tolist()
         ]
         rows = np.flatnonzero(full)
         H = blk.rows(st_arr[rows], n)
@@ -166,7 +166,7 @@ class SectionAnalysis:
             orders = np.arange(1, n_max + 1)
             present = []
             for pw, bg in zip(wheel_pw, wheel_bg, strict=True):
-                pres = pw > s.wheel_snr_min * bg
+                pres = pw > s.wheel.snr_min * bg
                 present.append((orders[pres] / self.circumference_m, pw[pres]))
         peaks, best_lam, best_conc = spectral_peaks(spectra, s.bands, s, present)
         return _Analysed(

@@ -5,8 +5,8 @@ is an impulse train of period C, i.e. a comb of lines at k = n/C. Both are prese
 wherever the wheel rolls, so they show in (nearly) every section, whereas rail
 corrugation is local. Per section the power at each line n/C (±1.5 resolution
 lines) is compared with the inter-harmonic background at (n ± ½)/C; a line is
-*present* in a section if it exceeds ``wheel_snr_min`` × background, and
-*wheel-related* if present in at least ``wheel_presence_min`` of the valid
+*present* in a section if it exceeds ``wheel.snr_min`` × background, and
+*wheel-related* if present in at least ``wheel.presence_min`` of the valid
 sections of the run.
 
 Limitation: a rail corrugation exactly at a harmonic of C over most of the run is
@@ -37,7 +37,7 @@ LINE_HALFWIDTH_RES = 1.5
 
 def max_order(circumference_m: float, settings: AnalysisSettings) -> int:
     """Highest harmonic examined: ``floor(C / wheel_shortest_m)``, at least 1."""
-    return max(1, math.floor(circumference_m / settings.wheel_shortest_m + 1e-9))
+    return max(1, math.floor(circumference_m / settings.wheel.shortest_m + 1e-9))
 
 
 def check_circumference(circumference_m: float, settings: AnalysisSettings) -> float:
@@ -47,10 +47,10 @@ def check_circumference(circumference_m: float, settings: AnalysisSettings) -> f
         raise AnalysisInputError(
             f"wheel circumference must be finite and > 0, got {circumference_m!r}"
         )
-    if settings.section_m < 2.5 * c:
+    if settings.spectra.section_m < 2.5 * c:
         raise AnalysisInputError(
-            f"section_m={settings.section_m} m cannot resolve the harmonics of a "
-            f"{c} m wheel; need section_m >= 2.5 × circumference"
+            f"spectra.section_m={settings.spectra.section_m} m cannot resolve the harmonics "
+            f"of a {c} m wheel; need spectra.section_m >= 2.5 × circumference"
         )
     return c
 
@@ -148,12 +148,12 @@ def wheel_lines(
     circumference_m : float
         C, m.
     settings : AnalysisSettings
-        ``wheel_snr_min``, ``wheel_presence_min``, ``wheel_min_sections``.
+        ``wheel.snr_min``, ``wheel.presence_min``, ``wheel.min_sections``.
 
     Returns
     -------
     WheelLines
-        No line is related if there are fewer than ``wheel_min_sections`` sections.
+        No line is related if there are fewer than ``wheel.min_sections`` sections.
     """
     p = power_m2 if isinstance(power_m2, RowStore) else np.asarray(power_m2, dtype=np.float64)
     b = (background_m2 if isinstance(background_m2, RowStore)
@@ -181,10 +181,10 @@ def wheel_lines(
     median = np.empty(n_ord)
     for j in range(0, n_ord, 8):
         pj = np.array(p[:, j : j + 8])
-        present = pj > settings.wheel_snr_min * np.asarray(b[:, j : j + 8])
+        present = pj > settings.wheel.snr_min * np.asarray(b[:, j : j + 8])
         presence[j : j + 8] = present.mean(axis=0)
         median[j : j + 8] = np.median(pj, axis=0)
-    related = (presence >= settings.wheel_presence_min) & (n_sec >= settings.wheel_min_sections)
+    related = (presence >= settings.wheel.presence_min) & (n_sec >= settings.wheel.min_sections)
     return WheelLines(
         float(circumference_m),
         orders,
@@ -201,21 +201,21 @@ def wheel_lines_from_profile(
 ) -> WheelLines:
     """Wheel-related lines of a whole profile held in memory.
 
-    Cuts the profile into the analysis sections (``section_m``, 50 % overlap),
+    Cuts the profile into the analysis sections (``spectra.section_m``, 50 % overlap),
     skips sections that are not valid enough, and calls :func:`wheel_lines`.
     """
     settings = settings or AnalysisSettings()
     c = check_circumference(circumference_m, settings)
     n_max = max_order(c, settings)
-    m = round(settings.section_m / profile.dx_m)
+    m = round(settings.spectra.section_m / profile.dx_m)
     hop = m // 2
     usable = profile.usable
     powers: list[FloatArray] = []
     backs: list[FloatArray] = []
-    nfft = fft_length(m, settings.zero_padding)
+    nfft = fft_length(m, settings.spectra.zero_padding)
     for s in range(0, profile.n_samples - m + 1, hop):
         v = usable[s : s + m]
-        if v.mean() < settings.section_min_valid_fraction:
+        if v.mean() < settings.spectra.min_valid_fraction:
             continue
         psd = periodogram(profile.height_m[s : s + m], profile.dx_m, v, nfft=nfft)
         pw, bg = harmonic_power(psd, c, n_max)

@@ -136,8 +136,8 @@ class Alignment:
 def _increasing(p: Profile, settings: TrendSettings) -> tuple[FloatArray, FloatArray, float]:
     """Band-passed geometry with chainage increasing: (values, mask, chainage of sample 0)."""
     k = bandpass_kernel(1.0 / settings.align_longest_m, 1.0 / settings.align_shortest_m,
-                        p.dx_m, settings.analysis.filter_transition_rel,
-                        settings.analysis.filter_attenuation_db)
+                        p.dx_m, settings.analysis.filters.transition_rel,
+                        settings.analysis.filters.attenuation_db)
     y, ok = filter_signal(p.height_m, p.usable, k)
     y = np.where(ok, y, 0.0)
     m = ok.astype(np.float64)
@@ -288,7 +288,7 @@ def stretch_values(
     cov = np.zeros((nb, n))
     if n == 0 or c.size == 0:
         return StretchValues(starts_m, ptp, rms, cov)
-    per = s.stretch_m / s.analysis.output_step_m  # output points a full stretch holds
+    per = s.stretch_m / s.analysis.filters.output_step_m  # output points a full stretch holds
     k = np.floor((c - s.stretch_origin_m) / s.stretch_m + 1e-9)
     first = np.floor((starts_m - s.stretch_origin_m) / s.stretch_m + 0.5)
     j_of = k - first[0]  # stretch index of every output point (starts are consecutive)
