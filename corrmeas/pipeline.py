@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from corrmeas.analysis import AnalysisSettings, Analyzer, BandTrace, Finding, Profile
+from corrmeas.analysis.findings import is_sleeper_passing
 from corrmeas.analysis.spectrum import SectionSpectrum
 from corrmeas.analysis.wheel import WheelLines
 from corrmeas.chainage import chainage_at
@@ -443,20 +444,12 @@ class Pipeline:
         out, self._deferred = self._deferred, []
         return out
 
-    def _is_sleeper_passing(self, f: Finding, tolerance: float = 0.03) -> bool:
-        """A periodic component at the support spacing of a discretely supported track:
-        the stiffness varies from sleeper to sleeper and the continuous-beam inverse sees
-        it as geometry. It is reported apart, not as rail corrugation. (Only the
-        fundamental: a genuine corrugation at exactly the spacing would be hidden too;
-        its halves and thirds — 0.3 m, 0.2 m on 0.6 m sleepers — are real corrugation
-        wavelengths and stay.)"""
-        if f.kind != "corrugation" or f.dominant_wavelength_m is None:
-            return False
+    def _is_sleeper_passing(self, f: Finding) -> bool:
+        """:func:`~corrmeas.analysis.findings.is_sleeper_passing` with the sleeper spacing
+        of the track model in force at the finding."""
         model = self.register.models[self.register.order[int(
             self.register.codes(np.array([f.chainage_m]))[0])]]
-        if model.sleeper_spacing_m is None:
-            return False
-        return abs(f.dominant_wavelength_m / model.sleeper_spacing_m - 1.0) < tolerance
+        return is_sleeper_passing(f, model.sleeper_spacing_m)
 
     def _chainage(self, sample_index: NDArray[np.int64], final: bool) -> NDArray[np.float64]:
         """Chainage of events. Inside an odometer gap there is no measured position: an

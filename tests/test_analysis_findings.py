@@ -340,3 +340,21 @@ def test_depth_under_closing_is_exact_where_it_matters():
     assert hot.any()
     flat = _background(n, 12)  # nothing that could be a dip: the erosion is skipped
     np.testing.assert_array_equal(_depth_under_closing(flat, 2001, thr) >= thr, False)
+
+
+@pytest.mark.parametrize(("kind", "wavelength_m", "spacing_m", "expected"), [
+    ("corrugation", 0.600, 0.6, True),   # the sleeper passing itself
+    ("corrugation", 0.615, 0.6, True),   # within 3 %
+    ("corrugation", 0.625, 0.6, False),  # 4 % off: corrugation
+    ("corrugation", 0.300, 0.6, False),  # half the spacing is a real corrugation wavelength
+    ("corrugation", 0.600, None, False),  # continuously supported track
+    ("weld", None, 0.6, False),
+])
+def test_sleeper_passing_is_the_fundamental_of_the_support_spacing(kind, wavelength_m,
+                                                                    spacing_m, expected):
+    from corrmeas.analysis.findings import is_sleeper_passing
+    from corrmeas.analysis.model import Finding
+
+    f = Finding("left", kind, 10.0, 20.0, 15.0, wavelength_m, None, 30.0, 10.0, None, 10.0,
+                "medium", 10.0, 20.0)
+    assert is_sleeper_passing(f, spacing_m) is expected

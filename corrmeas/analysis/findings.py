@@ -760,3 +760,19 @@ def attribute_wheel_harmonics(
         k = next(i for i, f in enumerate(out) if f.kind == "wheel")
         out[k] = replace(out[k], harmonics=tuple(sorted(set(out[k].harmonics) | extra)))
     return out
+
+
+def is_sleeper_passing(f: Finding, sleeper_spacing_m: float | None,
+                       tolerance: float = 0.03) -> bool:
+    """Whether a corrugation finding is the sleeper passing of a discretely supported
+    track (sleeper spacing ``sleeper_spacing_m``; None: continuously supported).
+
+    A periodic component at the support spacing: the stiffness varies from sleeper to
+    sleeper and the continuous-beam inverse sees it as geometry. It is reported apart,
+    not as rail corrugation. Only the fundamental, within ``tolerance``: a genuine
+    corrugation at exactly the spacing would be hidden too; its halves and thirds —
+    0.3 m, 0.2 m on 0.6 m sleepers — are real corrugation wavelengths and stay.
+    """
+    if f.kind != "corrugation" or f.dominant_wavelength_m is None or sleeper_spacing_m is None:
+        return False
+    return abs(f.dominant_wavelength_m / sleeper_spacing_m - 1.0) < tolerance
