@@ -10,19 +10,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from corrmeas.analysis.model import DEFAULT_BANDS, Band
+from corrmeas.analysis.model import DEFAULT_BANDS, SQRT8, Band
 from corrmeas.errors import ConfigError
 
 #: Grassie et al. (JSV 1999) RMS criteria per default band, m: 10–30, 30–100,
 #: 100–300, 300–1000 mm.
 GRASSIE_RMS_M: tuple[float, ...] = (3e-6, 7e-6, 7e-6, 45e-6)
 
-_SINE_PTP_PER_RMS = 2.0 * math.sqrt(2.0)
-
-
 def _grassie_severity() -> tuple[tuple[float, float], ...]:
     # "medium" from the p-p of a sine whose RMS equals the criterion, "high" twice that.
-    return tuple((_SINE_PTP_PER_RMS * r, 2.0 * _SINE_PTP_PER_RMS * r) for r in GRASSIE_RMS_M)
+    return tuple((SQRT8 * r, 2.0 * SQRT8 * r) for r in GRASSIE_RMS_M)
 
 
 @dataclass(frozen=True)

@@ -42,13 +42,13 @@ from typing import Literal
 
 import numpy as np
 
+from corrmeas.analysis.model import SQRT8
 from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.spectrum import fft_length, interpolate_peak, periodogram
 from corrmeas.errors import ConfigError
 
 Classification = Literal["fixed-wavelength", "fixed-frequency", "undecided"]
 
-_SQRT8 = 2.0 * math.sqrt(2.0)
 
 
 @dataclass(frozen=True)
@@ -405,7 +405,7 @@ def split_patch(
     if n_pieces < 2:
         return [base]
     k0 = 1.0 / base.wavelength_m
-    p_min = ((s.piece_min_ptp_rel * (base.ptp_um or 0.0) * 1e-6) / _SQRT8) ** 2
+    p_min = ((s.piece_min_ptp_rel * (base.ptp_um or 0.0) * 1e-6) / SQRT8) ** 2
     edges = np.linspace(i0, i1, n_pieces + 1).round().astype(int)  # pieces fill the patch
     out: list[Observation] = []
     for a, b in zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True):
@@ -434,6 +434,6 @@ def split_patch(
         ca = float(profile.chainage_at(profile.x0_m + a * dx))
         cb = float(profile.chainage_at(profile.x0_m + (a + m - 1) * dx))
         out.append(Observation(base.run, base.rail, base.channel, min(ca, cb), max(ca, cb),
-                               1.0 / kp, float(vv.mean()), _SQRT8 * math.sqrt(power) * 1e6,
+                               1.0 / kp, float(vv.mean()), SQRT8 * math.sqrt(power) * 1e6,
                                "piece"))
     return out if len(out) >= 2 else [base]
