@@ -330,13 +330,51 @@ def simulate(
     >>> bool(abs(r.contact_force_n[-1] - 7.0e4) < 1e-3)
     True
     """
+    M_w, C_H, Q, fs_hz, n_sub = _check_parameters(M_w, C_H, static_load_n, fs_hz, substeps)
+    gx, gy = _check_geometry(geometry_x_m, geometry_m)
+    x0 = float(gx[0]) if x0_m is None else float(x0_m)
+
+    n_out = _n_samples(speed, fs_hz, duration_s, distance_m)
+    h = 1.0 / (fs_hz * n_sub)
+    v, x = _wheel_path(speed, fs_hz, h, (n_out - 1) * n_sub, x0, gx)
+    yg, slope0 = _geometry_on_path(gx, gy, x, x0)
+    s_ring = track.ring_position(x, support_offset_m)
+
+    eta, bet0, yr0, dl0, yw0 = _static_equilibrium(track, float(s_ring[0]), float(yg[0]), Q, C_H)
+    state = np.array([yw0, float(v[0]) * slope0, Q, dl0])
+    out = _Outputs.start(n_out, yw0, Q, dl0, yr0)
+    _integrate(track, s_ring, yg, n_sub, h, eta, bet0, state, M_w, C_H, Q, out)
+    return InteractionResult(
+        t_s=np.arange(n_out) / fs_hz,
+        x_m=x[::n_sub].copy(),
+        accel_ms2=out.acc,
+        wheel_disp_m=out.yw,
+        contact_force_n=out.f,
+        contact_lost=out.lost,
+        compression_m=out.dl,
+        rail_disp_m=out.yr,
+        fs_hz=fs_hz,
+        substeps=n_sub,
+    )
+
+
+def _check_parameters(
+    M_w: float, C_H: float, static_load_n: float, fs_hz: float, substeps: int
+) -> tuple[float, float, float, float, int]:
+    """Validate the scalar parameters of :func:`simulate`; return M_w, C_H, Q, fs, n_sub."""
     M_w = positive("M_w", M_w)
     C_H = positive("C_H", C_H)
     Q = positive("static_load_n", static_load_n)
     fs_hz = positive("fs_hz", fs_hz)
     if int(substeps) != substeps or substeps < 1:
         raise PhysicsInputError(f"substeps must be an integer >= 1, got {substeps!r}")
-    n_sub = int(substeps)
+    return M_w, C_H, Q, fs_hz, int(substeps)
+
+
+def _check_geometry(
+    geometry_x_m: ArrayLike, geometry_m: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Validate the sampled rail geometry; return it as float arrays (x, y)."""
     gx = np.asarray(geometry_x_m, dtype=float)
     gy = np.asarray(geometry_m, dtype=float)
     if gx.ndim != 1 or gx.shape != gy.shape or gx.size < 2:
@@ -345,11 +383,21 @@ def simulate(
         raise PhysicsInputError("geometry must be finite")
     if np.any(np.diff(gx) <= 0.0):
         raise PhysicsInputError("geometry_x_m must be strictly increasing")
-    x0 = float(gx[0]) if x0_m is None else float(x0_m)
+    return gx, gy
 
-    n_out = _n_samples(speed, fs_hz, duration_s, distance_m)
-    h = 1.0 / (fs_hz * n_sub)
-    n_steps = (n_out - 1) * n_sub
+
+def _wheel_path(
+    speed: SpeedProfile,
+    fs_hz: float,
+    h: float,
+    n_steps: int,
+    x0: float,
+    gx: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Speed and chainage at every integration step (trapezoidal ∫v dt from x0).
+
+    Raises PhysicsInputError if the run leaves the geometry ``gx``.
+    """
     t_steps = np.arange(n_steps + 1, dtype=np.float64) * h
     v = _speed_on_grid(speed, t_steps, fs_hz)
     x = np.empty(n_steps + 1)
@@ -361,28 +409,78 @@ def simulate(
         raise PhysicsInputError(
             f"geometry covers {gx[0]:.6g}…{gx[-1]:.6g} m, the run needs {lo:.6g}…{hi:.6g} m"
         )
+    return v, x
+
+
+def _geometry_on_path(
+    gx: NDArray[np.float64], gy: NDArray[np.float64], x: NDArray[np.float64], x0: float
+) -> tuple[NDArray[np.float64], float]:
+    """Spline-interpolated geometry y_g at the chainages x, and its slope at x0."""
     spline = CubicSpline(gx, gy)
     yg = np.asarray(spline(np.clip(x, gx[0], gx[-1])), dtype=float)
     slope0 = float(spline(min(max(x0, gx[0]), gx[-1]), 1))
-    s_ring = track.ring_position(x, support_offset_m)
+    return yg, slope0
 
-    st = _stepper(track, h)
-    bm = track.basis
-    gam0, bet0 = mode_coefficients(track, float(s_ring[0]))
-    eta = np.ascontiguousarray(-bet0 * Q / bm.lam)
+
+def _static_equilibrium(
+    track: DiscreteTrack, s0: float, yg0: float, Q: float, C_H: float
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128], float, float, float]:
+    """Static state under Q with the contact at ring position s0.
+
+    Returns the modal amplitudes η, the input coefficients β there, and the rail
+    displacement, Hertz compression and wheel displacement.
+    """
+    gam0, bet0 = mode_coefficients(track, s0)
+    eta = np.ascontiguousarray(-bet0 * Q / track.basis.lam)
     yr0 = float(np.dot(gam0, eta).real)
     dl0 = (Q / C_H) ** (2.0 / 3.0)
-    yw0 = float(yg[0]) + yr0 - dl0
-    state = np.array([yw0, float(v[0]) * slope0, Q, dl0])
+    yw0 = yg0 + yr0 - dl0
+    return eta, bet0, yr0, dl0, yw0
 
-    acc = np.zeros(n_out)
-    yw_o = np.empty(n_out)
-    f_o = np.empty(n_out)
-    dl_o = np.empty(n_out)
-    yr_o = np.empty(n_out)
-    lost_o = np.zeros(n_out, dtype=np.bool_)
-    yw_o[0], f_o[0], dl_o[0], yr_o[0] = yw0, Q, dl0, yr0
 
+@dataclass(frozen=True, eq=False)
+class _Outputs:
+    """The kernel's per-sample output arrays (filled in place)."""
+
+    acc: NDArray[np.float64]
+    yw: NDArray[np.float64]
+    f: NDArray[np.float64]
+    dl: NDArray[np.float64]
+    yr: NDArray[np.float64]
+    lost: NDArray[np.bool_]
+
+    @classmethod
+    def start(cls, n_out: int, yw0: float, f0: float, dl0: float, yr0: float) -> _Outputs:
+        """Arrays for n_out samples, sample 0 set to the initial state."""
+        out = cls(
+            acc=np.zeros(n_out),
+            yw=np.empty(n_out),
+            f=np.empty(n_out),
+            dl=np.empty(n_out),
+            yr=np.empty(n_out),
+            lost=np.zeros(n_out, dtype=np.bool_),
+        )
+        out.yw[0], out.f[0], out.dl[0], out.yr[0] = yw0, f0, dl0, yr0
+        return out
+
+
+def _integrate(
+    track: DiscreteTrack,
+    s_ring: NDArray[np.float64],
+    yg: NDArray[np.float64],
+    n_sub: int,
+    h: float,
+    eta: NDArray[np.complex128],
+    bet0: NDArray[np.complex128],
+    state: NDArray[np.float64],
+    M_w: float,
+    C_H: float,
+    Q: float,
+    out: _Outputs,
+) -> None:
+    """Run the time-stepping kernel from ``state`` over the path, filling ``out``."""
+    st = _stepper(track, h)
+    bm = track.basis
     _kernel.get_run()(
         s_ring,
         yg,
@@ -406,24 +504,12 @@ def simulate(
         C_H,
         Q,
         h,
-        acc,
-        yw_o,
-        f_o,
-        dl_o,
-        yr_o,
-        lost_o,
-    )
-    return InteractionResult(
-        t_s=np.arange(n_out) / fs_hz,
-        x_m=x[::n_sub].copy(),
-        accel_ms2=acc,
-        wheel_disp_m=yw_o,
-        contact_force_n=f_o,
-        contact_lost=lost_o,
-        compression_m=dl_o,
-        rail_disp_m=yr_o,
-        fs_hz=fs_hz,
-        substeps=n_sub,
+        out.acc,
+        out.yw,
+        out.f,
+        out.dl,
+        out.yr,
+        out.lost,
     )
 
 
