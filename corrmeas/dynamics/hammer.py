@@ -468,14 +468,7 @@ def inertance_h1(
     """
     n = test.n_samples
     fs = test.fs_hz
-    if nfft is None:
-        nfft = n
-    if int(nfft) != nfft or nfft < n:
-        raise ConfigError(f"nfft must be an integer >= n_samples ({n}), got {nfft!r}")
-    nfft = int(nfft)
-    for name, value in (("force_window", force_window), ("exp_window", exp_window)):
-        if value is not None and not (math.isfinite(value) and value > 0.0):
-            raise ConfigError(f"{name} must be > 0 s or None, got {value!r}")
+    nfft = _check_h1_options(n, nfft, force_window, exp_window)
     dt = 1.0 / fs
     idx = np.arange(n)
     forces = np.empty((test.n_hits, n))
@@ -484,20 +477,7 @@ def inertance_h1(
         f = test.force_n[i]
         onset, end = _pulse_onset(f)
         if force_window is not None:
-            flat = max(1, round(force_window * fs))
-            taper = max(1, flat // 4)
-            if end > onset + flat:
-                raise ConfigError(
-                    f"force_window={force_window!r} s is shorter than the force pulse of "
-                    f"hit {i + 1} ({(end - onset) * dt:.3g} s)"
-                )
-            start = onset - 2 * taper
-            total = flat + 3 * taper
-            tukey = signal.windows.tukey(total, alpha=2.0 * taper / total)
-            w_force = np.zeros(n)
-            lo, hi = max(start, 0), min(start + total, n)
-            w_force[lo:hi] = tukey[lo - start : hi - start]
-            t_start = onset - taper
+            w_force, t_start = _force_window(n, fs, onset, end, force_window, i)
         else:
             w_force = np.ones(n)
             t_start = onset
@@ -507,6 +487,57 @@ def inertance_h1(
             w_exp = np.ones(n)
         forces[i] = f * w_force * w_exp
         accels[i] = test.accel_ms2[i] * w_exp
+    return _h1_estimate(forces, accels, nfft, dt, exp_window)
+
+
+def _check_h1_options(
+    n: int, nfft: int | None, force_window: float | None, exp_window: float | None
+) -> int:
+    """Validate the options of :func:`inertance_h1`; return the FFT length."""
+    if nfft is None:
+        nfft = n
+    if int(nfft) != nfft or nfft < n:
+        raise ConfigError(f"nfft must be an integer >= n_samples ({n}), got {nfft!r}")
+    nfft = int(nfft)
+    for name, value in (("force_window", force_window), ("exp_window", exp_window)):
+        if value is not None and not (math.isfinite(value) and value > 0.0):
+            raise ConfigError(f"{name} must be > 0 s or None, got {value!r}")
+    return nfft
+
+
+def _force_window(
+    n: int, fs: float, onset: int, end: int, force_window: float, hit: int
+) -> tuple[NDArray[np.float64], int]:
+    """Tukey force window of one hit (0-based index ``hit``) and its start sample t_s.
+
+    Raises ConfigError if the pulse from `onset` to `end` is longer than the flat part.
+    """
+    dt = 1.0 / fs
+    flat = max(1, round(force_window * fs))
+    taper = max(1, flat // 4)
+    if end > onset + flat:
+        raise ConfigError(
+            f"force_window={force_window!r} s is shorter than the force pulse of "
+            f"hit {hit + 1} ({(end - onset) * dt:.3g} s)"
+        )
+    start = onset - 2 * taper
+    total = flat + 3 * taper
+    tukey = signal.windows.tukey(total, alpha=2.0 * taper / total)
+    w_force = np.zeros(n)
+    lo, hi = max(start, 0), min(start + total, n)
+    w_force[lo:hi] = tukey[lo - start : hi - start]
+    return w_force, onset - taper
+
+
+def _h1_estimate(
+    forces: NDArray[np.float64],
+    accels: NDArray[np.float64],
+    nfft: int,
+    dt: float,
+    exp_window: float | None,
+) -> InertanceEstimate:
+    """Spectra of the windowed records (one hit per row), averaged into H1 and γ²."""
+    n_hits = forces.shape[0]
     F = np.fft.rfft(forces, nfft, axis=1) * dt
     A = np.fft.rfft(accels, nfft, axis=1) * dt
     s_ff = np.sum(np.abs(F) ** 2, axis=0)
@@ -523,10 +554,10 @@ def inertance_h1(
         freq_hz=np.asarray(np.fft.rfftfreq(nfft, dt), dtype=np.float64),
         h1=h1,
         coherence=np.clip(coherence, 0.0, 1.0),
-        force_esd=one_sided * s_ff / test.n_hits,
-        accel_esd=one_sided * s_aa / test.n_hits,
+        force_esd=one_sided * s_ff / n_hits,
+        accel_esd=one_sided * s_aa / n_hits,
         exp_window_s=exp_window,
-        n_hits=test.n_hits,
+        n_hits=n_hits,
     )
 
 
@@ -682,18 +713,8 @@ def fit_sdof(
     >>> round(fit.f_n_hz)
     180
     """
-    freq = np.asarray(freq_hz, dtype=float)
-    h = np.asarray(h1, dtype=complex)
-    coh = np.asarray(coherence, dtype=float)
-    if freq.ndim != 1 or h.shape != freq.shape or coh.shape != freq.shape:
-        raise ConfigError(
-            f"freq_hz, h1 and coherence must be 1-D of one length, got shapes "
-            f"{freq.shape}, {h.shape}, {coh.shape}"
-        )
+    freq, h, coh, shift = _check_fit_inputs(freq_hz, h1, coherence, exp_window)
     finite = np.isfinite(freq) & np.isfinite(h) & np.isfinite(coh)
-    if exp_window is not None and not (math.isfinite(exp_window) and exp_window > 0.0):
-        raise ConfigError(f"exp_window must be > 0 s or None, got {exp_window!r}")
-    shift = 0.0 if exp_window is None else 1.0 / exp_window
     mag = np.abs(h)
     usable = finite & (freq > 0.0)
     if not np.any(usable):
@@ -704,39 +725,10 @@ def fit_sdof(
     bw = _half_power(freq, np.where(finite, mag, 0.0), peak)
     if not math.isfinite(bw) or bw <= 0.0:
         bw = 0.2 * f_p
-    if band is None:
-        band = (max(f_p - 2.0 * bw, 0.0), f_p + 2.0 * bw)
-    lo, hi = (float(b) for b in band)
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-        raise ConfigError(f"band must be (low, high) Hz with 0 <= low < high, got {band!r}")
-    sel = usable & (freq >= lo) & (freq <= hi) & (coh > 0.0)
-    if np.count_nonzero(sel) < 4:
-        raise ConfigError(
-            f"band {lo:.6g}–{hi:.6g} Hz holds {np.count_nonzero(sel)} usable point(s); need >= 4"
-        )
+    sel = _fit_selection(freq, coh, usable, f_p, bw, band)
     fb, hb, wb = freq[sel], h[sel], np.sqrt(coh[sel])
-
-    # Start values from the peak of the (windowed) inertance.
-    zeta_app = min(bw / (2.0 * f_p), 0.9)
-    w_p = 2.0 * math.pi * f_p
-    sigma_app = zeta_app * w_p
-    sigma0 = max(sigma_app - shift, 0.2 * sigma_app)
-    w_d = w_p * math.sqrt(1.0 - zeta_app**2)
-    w0 = math.hypot(sigma0, w_d)
-    m0 = 1.0 / (2.0 * zeta_app * mag[peak])
-    p0 = np.log([m0 * w0**2, m0, 2.0 * sigma0 * m0])
-
-    scale = float(np.max(np.abs(hb)))
-
-    def residuals(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        k, m, c = np.exp(p)
-        r = wb * (_inertance(fb, shift, m, c, k) - hb) / scale
-        return np.concatenate([r.real, r.imag])
-
-    sol = optimize.least_squares(residuals, p0, method="lm", xtol=1e-12, ftol=1e-12)
-    if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
-        raise ConfigError(f"SDOF fit did not converge: {sol.message}")
-    k, m, c = (float(v) for v in np.exp(sol.x))
+    p0 = _sdof_start_values(f_p, bw, shift, mag[peak])
+    k, m, c = _least_squares_sdof(fb, hb, wb, shift, p0)
     model = _inertance(fb, shift, m, c, k)
     w2 = wb**2
     residual = math.sqrt(float(np.sum(w2 * np.abs(model - hb) ** 2) / np.sum(w2 * np.abs(hb) ** 2)))
@@ -748,6 +740,86 @@ def fit_sdof(
         residual=residual,
         band_hz=(float(fb[0]), float(fb[-1])),
     )
+
+
+def _check_fit_inputs(
+    freq_hz: ArrayLike, h1: ArrayLike, coherence: ArrayLike, exp_window: float | None
+) -> tuple[NDArray[np.float64], NDArray[np.complex128], NDArray[np.float64], float]:
+    """Validate the inputs of :func:`fit_sdof`; return the arrays and the shift 1/τ (or 0)."""
+    freq = np.asarray(freq_hz, dtype=float)
+    h = np.asarray(h1, dtype=complex)
+    coh = np.asarray(coherence, dtype=float)
+    if freq.ndim != 1 or h.shape != freq.shape or coh.shape != freq.shape:
+        raise ConfigError(
+            f"freq_hz, h1 and coherence must be 1-D of one length, got shapes "
+            f"{freq.shape}, {h.shape}, {coh.shape}"
+        )
+    if exp_window is not None and not (math.isfinite(exp_window) and exp_window > 0.0):
+        raise ConfigError(f"exp_window must be > 0 s or None, got {exp_window!r}")
+    shift = 0.0 if exp_window is None else 1.0 / exp_window
+    return freq, h, coh, shift
+
+
+def _fit_selection(
+    freq: NDArray[np.float64],
+    coh: NDArray[np.float64],
+    usable: NDArray[np.bool_],
+    f_p: float,
+    bw: float,
+    band: tuple[float, float] | None,
+) -> NDArray[np.bool_]:
+    """Mask of the points to fit: usable, coherent and in `band` (default f_p ± 2·bw)."""
+    if band is None:
+        band = (max(f_p - 2.0 * bw, 0.0), f_p + 2.0 * bw)
+    lo, hi = (float(b) for b in band)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+        raise ConfigError(f"band must be (low, high) Hz with 0 <= low < high, got {band!r}")
+    sel = usable & (freq >= lo) & (freq <= hi) & (coh > 0.0)
+    if np.count_nonzero(sel) < 4:
+        raise ConfigError(
+            f"band {lo:.6g}–{hi:.6g} Hz holds {np.count_nonzero(sel)} usable point(s); need >= 4"
+        )
+    return sel
+
+
+def _sdof_start_values(
+    f_p: float, bw: float, shift: float, peak_mag: np.float64
+) -> NDArray[np.float64]:
+    """Start values (ln k, ln m, ln c) from the peak of the (windowed) inertance.
+
+    f_p and bw: peak frequency and half-power bandwidth, Hz; peak_mag: |H1| at the
+    peak; shift: the window's decay rate 1/τ, removed from the apparent damping.
+    """
+    zeta_app = min(bw / (2.0 * f_p), 0.9)
+    w_p = 2.0 * math.pi * f_p
+    sigma_app = zeta_app * w_p
+    sigma0 = max(sigma_app - shift, 0.2 * sigma_app)
+    w_d = w_p * math.sqrt(1.0 - zeta_app**2)
+    w0 = math.hypot(sigma0, w_d)
+    m0 = 1.0 / (2.0 * zeta_app * peak_mag)
+    return np.log([m0 * w0**2, m0, 2.0 * sigma0 * m0])
+
+
+def _least_squares_sdof(
+    fb: NDArray[np.float64],
+    hb: NDArray[np.complex128],
+    wb: NDArray[np.float64],
+    shift: float,
+    p0: NDArray[np.float64],
+) -> tuple[float, float, float]:
+    """Weighted complex least-squares fit over (ln k, ln m, ln c); return (k, m, c)."""
+    scale = float(np.max(np.abs(hb)))
+
+    def residuals(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        k, m, c = np.exp(p)
+        r = wb * (_inertance(fb, shift, m, c, k) - hb) / scale
+        return np.concatenate([r.real, r.imag])
+
+    sol = optimize.least_squares(residuals, p0, method="lm", xtol=1e-12, ftol=1e-12)
+    if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
+        raise ConfigError(f"SDOF fit did not converge: {sol.message}")
+    k, m, c = (float(v) for v in np.exp(sol.x))
+    return k, m, c
 
 
 def fit_hammer_test(
@@ -870,6 +942,41 @@ def synthesize_hammer_test(
         If an acquisition parameter is out of range or the pulse does not fit
         into the record.
     """
+    n = _synthesis_samples(
+        f_n_hz, damping_ratio, stiffness_n_per_m, n_hits, fs_hz, duration_s, noise,
+        pulse_s, peak_force_n, pretrigger_s, oversample,
+    )
+    system = _sdof_state_space(f_n_hz, damping_ratio, float(stiffness_n_per_m))
+    q = int(oversample)
+    t_fine = np.arange(n * q) / (fs_hz * q)
+    rng = np.random.default_rng(seed)
+    amps = peak_force_n * rng.uniform(0.7, 1.3, n_hits)
+    lengths = pulse_s * rng.uniform(0.85, 1.15, n_hits)
+    onsets = pretrigger_s + rng.uniform(0.0, 1.0 / fs_hz, n_hits)
+
+    force = np.empty((n_hits, n))
+    accel = np.empty((n_hits, n))
+    for i in range(n_hits):
+        force[i], accel[i] = _simulate_hit(system, t_fine, onsets[i], lengths[i], amps[i], q)
+    force += rng.normal(0.0, noise * np.max(np.abs(force)), force.shape)
+    accel += rng.normal(0.0, noise * np.max(np.abs(accel)), accel.shape)
+    return HammerTest(fs_hz=fs_hz, force_n=force, accel_ms2=accel)
+
+
+def _synthesis_samples(
+    f_n_hz: float,
+    damping_ratio: float,
+    stiffness_n_per_m: float,
+    n_hits: int,
+    fs_hz: float,
+    duration_s: float,
+    noise: float,
+    pulse_s: float,
+    peak_force_n: float,
+    pretrigger_s: float,
+    oversample: int,
+) -> int:
+    """Validate the arguments of :func:`synthesize_hammer_test`; return samples per hit."""
     for name, value in (("f_n_hz", f_n_hz), ("stiffness_n_per_m", stiffness_n_per_m)):
         if not (math.isfinite(value) and value > 0.0):
             raise PhysicsInputError(f"{name} must be a finite number > 0, got {value!r}")
@@ -897,35 +1004,37 @@ def synthesize_hammer_test(
             f"duration_s={duration_s!r} does not hold pretrigger_s + pulse_s "
             f"({pretrigger_s + pulse_s:.3g} s)"
         )
+    return n
 
-    k = float(stiffness_n_per_m)
+
+def _sdof_state_space(f_n_hz: float, damping_ratio: float, k: float) -> signal.StateSpace:
+    """State space of m·ẍ + c·ẋ + k·x = F with state (x, ẋ) and output ẍ."""
     w_n = 2.0 * math.pi * f_n_hz
     m = k / w_n**2
     c = 2.0 * damping_ratio * math.sqrt(k * m)
-    system = signal.StateSpace(
+    return signal.StateSpace(
         np.array([[0.0, 1.0], [-k / m, -c / m]]),
         np.array([[0.0], [1.0 / m]]),
         np.array([[-k / m, -c / m]]),
         np.array([[1.0 / m]]),
     )
-    q = int(oversample)
-    t_fine = np.arange(n * q) / (fs_hz * q)
-    rng = np.random.default_rng(seed)
-    amps = peak_force_n * rng.uniform(0.7, 1.3, n_hits)
-    lengths = pulse_s * rng.uniform(0.85, 1.15, n_hits)
-    onsets = pretrigger_s + rng.uniform(0.0, 1.0 / fs_hz, n_hits)
 
-    force = np.empty((n_hits, n))
-    accel = np.empty((n_hits, n))
-    for i in range(n_hits):
-        phase = (t_fine - onsets[i]) / lengths[i]
-        u = np.where((phase >= 0.0) & (phase <= 1.0), amps[i] * np.sin(np.pi * phase), 0.0)
-        _, y, _ = signal.lsim(system, u, t_fine)
-        if q > 1:
-            force[i] = signal.decimate(u, q, ftype="fir", zero_phase=True)
-            accel[i] = signal.decimate(y, q, ftype="fir", zero_phase=True)
-        else:
-            force[i], accel[i] = u, y
-    force += rng.normal(0.0, noise * np.max(np.abs(force)), force.shape)
-    accel += rng.normal(0.0, noise * np.max(np.abs(accel)), accel.shape)
-    return HammerTest(fs_hz=fs_hz, force_n=force, accel_ms2=accel)
+
+def _simulate_hit(
+    system: signal.StateSpace,
+    t_fine: NDArray[np.float64],
+    onset: float,
+    length: float,
+    amp: float,
+    q: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One half-sine hit on the fine grid, decimated by q: (force, acceleration), noise-free."""
+    phase = (t_fine - onset) / length
+    u = np.where((phase >= 0.0) & (phase <= 1.0), amp * np.sin(np.pi * phase), 0.0)
+    _, y, _ = signal.lsim(system, u, t_fine)
+    if q > 1:
+        return (
+            signal.decimate(u, q, ftype="fir", zero_phase=True),
+            signal.decimate(y, q, ftype="fir", zero_phase=True),
+        )
+    return u, y
