@@ -532,13 +532,38 @@ def method_a(
     16.99
     """
     dx = _check_dx(dx_m)
+    n_seg, seg_m = _segment_samples(segment_m, dx, dx_m)
+    shortest_m, longest_m = _wavelength_range(shortest_m, longest_m, seg_m, dx, dx_m)
+    h, ok = _usable(height_m, valid)
+    psd, count, analysed = _averaged_psd(h, ok, dx, n_seg, seg_m)
+    bands, nominal = _reported_bands(shortest_m, longest_m)
+    return RoughnessLevels(
+        index=bands.index.astype(np.int64),
+        wavelength_m=np.asarray(bands.centre_wavelength_m, dtype=np.float64),
+        nominal_wavelength_m=nominal,
+        level_db=band_levels(psd, bands),
+        lines_in_band=np.asarray((bands.hi_per_m - bands.lo_per_m) * seg_m, dtype=np.float64),
+        segment_m=seg_m,
+        n_segments=count,
+        analysed_m=analysed * dx,
+    )
+
+
+def _segment_samples(segment_m: float, dx: float, dx_m: float) -> tuple[int, float]:
+    """Check Method A's segment length; return it in samples and in m (on the grid)."""
     seg_m = float(segment_m)
     if not math.isfinite(seg_m) or seg_m < MIN_SEGMENT_M - 1e-12:
         raise ConfigError(f"segment_m must be >= {MIN_SEGMENT_M} m (EN 15610), got {segment_m!r}")
     n_seg = round(seg_m / dx)
     if n_seg < 8:
         raise ConfigError(f"segment_m={segment_m} holds fewer than 8 samples at dx_m={dx_m}")
-    seg_m = n_seg * dx
+    return n_seg, n_seg * dx
+
+
+def _wavelength_range(
+    shortest_m: float | None, longest_m: float | None, seg_m: float, dx: float, dx_m: float
+) -> tuple[float, float]:
+    """Default and check the range of band centre wavelengths (segment/4 … Nyquist)."""
     max_long = seg_m / 4.0
     if longest_m is None:
         longest_m = max_long
@@ -560,7 +585,17 @@ def method_a(
         )
     if not shortest_m < longest_m:
         raise ConfigError(f"need shortest_m < longest_m, got {shortest_m} and {longest_m}")
-    h, ok = _usable(height_m, valid)
+    return shortest_m, longest_m
+
+
+def _averaged_psd(
+    h: FloatArray, ok: BoolArray, dx: float, n_seg: int, seg_m: float
+) -> tuple[Psd, int, int]:
+    """Welch PSD averaged over the segments of every usable run, the segment count and
+    the number of samples in the runs used.
+
+    Raises ConfigError if no usable run is as long as one segment.
+    """
     acc: FloatArray | None = None
     count = 0
     analysed = 0
@@ -577,6 +612,11 @@ def method_a(
             f"no usable stretch of the record is as long as one {seg_m:g} m segment"
         )
     psd = Psd(psd0.wavenumber_per_m, acc / count, psd0.dk_per_m, psd0.resolution_per_m, count)
+    return psd, count, analysed
+
+
+def _reported_bands(shortest_m: float, longest_m: float) -> tuple[ThirdOctaveBands, FloatArray]:
+    """The 1/3-octave bands whose names lie in the range, and those names (m)."""
     # the range applies to the bands' names (the 250 mm band is centred at 251.2 mm)
     wide = third_octave_bands(shortest_m / 1.01, longest_m * 1.01)
     nom = nominal_wavelength_m(wide.index)
@@ -585,16 +625,7 @@ def method_a(
         raise ConfigError(f"no 1/3-octave band between {shortest_m} and {longest_m} m")
     bands = ThirdOctaveBands(wide.index[keep], wide.centre_per_m[keep], wide.lo_per_m[keep],
                              wide.hi_per_m[keep])
-    return RoughnessLevels(
-        index=bands.index.astype(np.int64),
-        wavelength_m=np.asarray(bands.centre_wavelength_m, dtype=np.float64),
-        nominal_wavelength_m=nom[keep],
-        level_db=band_levels(psd, bands),
-        lines_in_band=np.asarray((bands.hi_per_m - bands.lo_per_m) * seg_m, dtype=np.float64),
-        segment_m=seg_m,
-        n_segments=count,
-        analysed_m=analysed * dx,
-    )
+    return bands, nom[keep]
 
 
 def roughness_spectrum(
