@@ -232,47 +232,19 @@ def measure_dip(
     (300, 2.5, 0.476)
     """
     dx = profile.dx_m
-    sign = profile.chainage_sign
-
-    def to_index(c: float) -> float:
-        return (sign * (c - profile.chainage_start_m) - profile.x0_m) / dx
-
-    if start_m is not None and end_m is not None:
-        lo_c, hi_c = min(start_m, end_m), max(start_m, end_m)
-        pad = 0.25 * (hi_c - lo_c) + 5 * dx
-        core_c = (lo_c, hi_c)
-        win_c = (lo_c - pad, hi_c + pad)
-    else:
-        core_c = (chainage_m - 0.5 * search_m, chainage_m + 0.5 * search_m)
-        win_c = (chainage_m - search_m, chainage_m + search_m)
-    ia, ib = sorted((to_index(win_c[0]), to_index(win_c[1])))
-    i0, i1 = math.floor(ia), math.ceil(ib)
-    if i0 < 0 or i1 >= profile.n_samples:
-        raise ConfigError(f"dip at {chainage_m:.3f} m: the measuring window "
-                          f"{win_c[0]:.3f}–{win_c[1]:.3f} m leaves the profile")
-    if not profile.usable[i0 : i1 + 1].all():
-        raise ConfigError(f"dip at {chainage_m:.3f} m: the profile has a gap within "
-                          f"{win_c[0]:.3f}–{win_c[1]:.3f} m")
+    i0, i1, core_c = _dip_window(profile, chainage_m, start_m, end_m, search_m)
     y = profile.height_m[i0 : i1 + 1]
     x = np.arange(y.size, dtype=np.float64) * dx
     hull = _upper_hull(x, y)
     edge = np.interp(x, x[hull], y[hull])
     dev = edge - y
-    ca, cb = sorted((to_index(core_c[0]) - i0, to_index(core_c[1]) - i0))
+    ca, cb = sorted((_to_index(profile, core_c[0]) - i0, _to_index(profile, core_c[1]) - i0))
     core = np.arange(max(math.ceil(ca), 0), min(math.floor(cb), y.size - 1) + 1)
     if core.size == 0 or float(dev[core].max()) <= 0.0:
         raise ConfigError(f"dip at {chainage_m:.3f} m: no dip below a straight edge there")
     q = int(core[np.argmax(dev[core])])
     depth = float(dev[q])
-    # the dip's sides end where it is back within edge_fraction of its depth: on a
-    # rough rail the straight edge's own contacts can lie anywhere on the flats
-    floor = edge_fraction * depth
-    left = np.flatnonzero(dev[:q] <= floor)
-    right = np.flatnonzero(dev[q + 1 :] <= floor)
-    a = int(left[-1]) if left.size else 0
-    b = q + 1 + int(right[0]) if right.size else y.size - 1
-    if a == q or b == q:
-        raise ConfigError(f"dip at {chainage_m:.3f} m: no side of the dip inside the window")
+    a, b = _dip_sides(dev, q, depth, edge_fraction, chainage_m)
     sa = (depth - float(dev[a])) / ((q - a) * dx)
     sb = (depth - float(dev[b])) / ((b - q) * dx)
     nb = max(1, round(slope_base_m / dx))
@@ -284,9 +256,63 @@ def measure_dip(
         return float(profile.chainage_at(profile.x0_m + (i0 + i) * dx))
 
     c_a, c_b = chain(a), chain(b)
-    if sign < 0:  # "a" side is the higher chainage
+    if profile.chainage_sign < 0:  # "a" side is the higher chainage
         c_a, c_b, sa, sb, ma, mb = c_b, c_a, sb, sa, mb, ma
     return DipGeometry(profile.rail, chain(q), c_a, c_b, depth, sa, sb, ma, mb)
+
+
+def _to_index(profile: Profile, c: float) -> float:
+    """Fractional sample index of chainage c on the profile."""
+    return (profile.chainage_sign * (c - profile.chainage_start_m) - profile.x0_m) / profile.dx_m
+
+
+def _dip_window(
+    profile: Profile,
+    chainage_m: float,
+    start_m: float | None,
+    end_m: float | None,
+    search_m: float,
+) -> tuple[int, int, tuple[float, float]]:
+    """The samples [i0, i1] a dip is measured on, and the chainages to seek its bottom in.
+
+    Raises ConfigError if the window leaves the profile or holds unusable samples.
+    """
+    dx = profile.dx_m
+    if start_m is not None and end_m is not None:
+        lo_c, hi_c = min(start_m, end_m), max(start_m, end_m)
+        pad = 0.25 * (hi_c - lo_c) + 5 * dx
+        core_c = (lo_c, hi_c)
+        win_c = (lo_c - pad, hi_c + pad)
+    else:
+        core_c = (chainage_m - 0.5 * search_m, chainage_m + 0.5 * search_m)
+        win_c = (chainage_m - search_m, chainage_m + search_m)
+    ia, ib = sorted((_to_index(profile, win_c[0]), _to_index(profile, win_c[1])))
+    i0, i1 = math.floor(ia), math.ceil(ib)
+    if i0 < 0 or i1 >= profile.n_samples:
+        raise ConfigError(f"dip at {chainage_m:.3f} m: the measuring window "
+                          f"{win_c[0]:.3f}–{win_c[1]:.3f} m leaves the profile")
+    if not profile.usable[i0 : i1 + 1].all():
+        raise ConfigError(f"dip at {chainage_m:.3f} m: the profile has a gap within "
+                          f"{win_c[0]:.3f}–{win_c[1]:.3f} m")
+    return i0, i1, core_c
+
+
+def _dip_sides(
+    dev: FloatArray, q: int, depth: float, edge_fraction: float, chainage_m: float
+) -> tuple[int, int]:
+    """Samples a < q < b where the deviation below the edge is back within the fraction.
+
+    On a rough rail the straight edge's own contacts can lie anywhere on the flats,
+    so the dip's sides end where it is back within ``edge_fraction`` of its depth.
+    """
+    floor = edge_fraction * depth
+    left = np.flatnonzero(dev[:q] <= floor)
+    right = np.flatnonzero(dev[q + 1 :] <= floor)
+    a = int(left[-1]) if left.size else 0
+    b = q + 1 + int(right[0]) if right.size else dev.size - 1
+    if a == q or b == q:
+        raise ConfigError(f"dip at {chainage_m:.3f} m: no side of the dip inside the window")
+    return a, b
 
 
 def _steepest(d: FloatArray, base: int, dx: float) -> float:
