@@ -23,6 +23,7 @@ from corrmeas.errors import (
     EXIT_OK,
     EXIT_USAGE,
     ConfigError,
+    FitError,
     run_command,
 )
 
@@ -65,10 +66,64 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
 
 
 def _cmd_hammer(args: argparse.Namespace) -> int:
-    from corrmeas.dynamics import hammer
+    import datetime
+    import hashlib
 
-    print(hammer.format_fit(hammer.fit_hammer_test(hammer.load_hammer_test(Path(args.file)))))
+    from corrmeas.dynamics import hammer, trackfit
+    from corrmeas.dynamics.presets import load_track
+
+    path = Path(args.file)
+    test = hammer.load_hammer_test(path)
+    if args.model == "sdof":
+        if args.track_out or args.base or args.fit:
+            raise ConfigError("--base, --fit and --track-out need --model double-beam")
+        est = hammer.inertance_h1(test)
+        fit = hammer.fit_sdof(est.freq_hz, est.h1, est.coherence,
+                              tuple(args.band) if args.band else None,
+                              exp_window=est.exp_window_s)
+        if args.plot:
+            _plot_hammer(args.plot, est, hammer.sdof_inertance(fit, est), fit.band_hz, path)
+        hammer.check_sdof_fit(fit, est)
+        print(hammer.format_fit(fit))
+        return EXIT_OK
+    if not args.base:
+        raise ConfigError("--model double-beam needs --base PRESET|TRACK.toml (the rail, "
+                          "sleeper mass and spacing the fit starts from)")
+    base = load_track(args.base)
+    est = hammer.inertance_h1(test)
+    names = tuple(args.fit.split(",")) if args.fit else trackfit.DEFAULT_FIT
+    band = tuple(args.band) if args.band else None
+    try:
+        dfit = trackfit.fit_double_beam(est, base, fit=names, band=band)
+    except FitError:
+        if args.plot:  # the data alone: they show why
+            _plot_hammer(args.plot, est, None, band or trackfit.default_band(base), path)
+        raise
+    if args.plot:
+        shift = 0.0 if est.exp_window_s is None else 1.0 / est.exp_window_s
+        _plot_hammer(args.plot, est, trackfit.double_beam_inertance(dfit.beam, est.freq_hz, shift),
+                     dfit.band_hz, path)
+    print(trackfit.format_double_beam_fit(dfit))
+    if args.track_out:
+        out = Path(args.track_out)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+        provenance = (f"hammer test {path.name} (sha256 {digest[:16]}), fitted {when} by "
+                      f"corrmeas {__version__} on base {base.name}, band "
+                      f"{dfit.band_hz[0]:.0f}-{dfit.band_hz[1]:.0f} Hz, residual "
+                      f"{dfit.residual:.2%}")
+        out.write_text(trackfit.track_toml(dfit, name=out.stem, provenance=provenance),
+                       encoding="utf-8")
+        load_track(out)  # what was written is a track model corrmeas reads
+        print(f"track model written to {out}")
     return EXIT_OK
+
+
+def _plot_hammer(where: str, est: Any, fitted: Any, band: tuple[float, float],
+                 path: Path) -> None:
+    from corrmeas.sinks.figures import plot_hammer_fit
+
+    plot_hammer_fit(Path(where), est, fitted, band, f"hammer test {path.name}")
 
 
 def _rerun_target(args: argparse.Namespace, default_rrd: Path | None) -> RerunTarget | None:
@@ -308,12 +363,29 @@ def build_parser() -> argparse.ArgumentParser:
 
     h = sub.add_parser(
         "hammer",
-        help="identify track parameters from a hammer test (H1 inertance + SDOF fit)",
+        help="identify track parameters from a hammer test (H1 inertance + SDOF or "
+        "double-beam fit)",
         description="Reads a hammer-test CSV (time_s, force_1_n, accel_1_ms2, ...), "
-        "estimates the H1 inertance and its coherence, fits a single-degree-of-freedom "
-        "model and prints resonance frequency, damping ratio and stiffness.",
+        "estimates the H1 inertance and its coherence and fits a single degree of freedom "
+        "(default; Esveld (1997) Fig. 31) or the double beam (pad and foundation stiffness "
+        "and damping on a base track), with uncertainties; --track-out writes the fitted "
+        "track model. A fit that does not describe the data exits 3 with one line.",
     )
     h.add_argument("file", help="hammer-test CSV")
+    h.add_argument("--model", choices=("sdof", "double-beam"), default="sdof",
+                   help="the model fitted (sdof)")
+    h.add_argument("--base", metavar="PRESET|TRACK.toml",
+                   help="double beam: the track giving rail EI and mass, sleeper mass and "
+                   "spacing, and the start values")
+    h.add_argument("--fit", metavar="NAMES",
+                   help="double beam: parameters to fit, comma-separated, of k1,c1,k2,c2,m2 "
+                   "(k1,c1,k2,c2)")
+    h.add_argument("--band", nargs=2, type=positive_float("--band"), metavar=("LO", "HI"),
+                   help="frequencies to fit, Hz (SDOF: around the peak; double beam: 20 Hz to "
+                   "0.6 x the pinned-pinned frequency, at most 2 kHz)")
+    h.add_argument("--track-out", metavar="OUT.toml", help="double beam: write the track model")
+    h.add_argument("--plot", metavar="OUT.png", help="draw measured vs fitted inertance and the "
+                   "coherence")
     h.set_defaults(func=_cmd_hammer)
 
     r = sub.add_parser(

@@ -9,6 +9,7 @@ code  meaning
 0     success
 1     input damaged but partly read (everything intact was processed)
 2     unusable input or bad arguments (nothing, or nothing trustworthy, done)
+3     the data do not identify the model asked for (a fit that does not describe them)
 130   interrupted by the user (SIGINT)
 ====  ==========================================================
 """
@@ -21,6 +22,7 @@ from collections.abc import Callable
 EXIT_OK = 0
 EXIT_DAMAGED = 1
 EXIT_USAGE = 2
+EXIT_NOT_IDENTIFIED = 3
 EXIT_INTERRUPTED = 130
 
 
@@ -36,6 +38,12 @@ class ConfigError(CorrmeasError, ValueError):
 
 class PhysicsInputError(CorrmeasError, ValueError):
     """A physical parameter is outside its domain (e.g. zero mass, negative frequency)."""
+
+
+class FitError(CorrmeasError, ValueError):
+    """A model fitted to measured data does not describe them: no parameters are given."""
+
+    exit_code = EXIT_NOT_IDENTIFIED
 
 
 class DecodeError(CorrmeasError, ValueError):

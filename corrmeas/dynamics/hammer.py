@@ -66,7 +66,7 @@ from scipy import optimize, signal
 
 from corrmeas.dynamics.sdof import damping_ratio as _sdof_damping_ratio
 from corrmeas.dynamics.sdof import natural_frequency_hz as _sdof_natural_frequency_hz
-from corrmeas.errors import ConfigError, PhysicsInputError
+from corrmeas.errors import ConfigError, FitError, PhysicsInputError
 
 __all__ = [
     "ERC_DAMPING_RATIO",
@@ -830,9 +830,56 @@ def fit_hammer_test(
     force_window: float | None = 5e-3,
     exp_window: float | None = 0.04,
 ) -> SdofFit:
-    """:func:`inertance_h1` followed by :func:`fit_sdof` with the window passed on."""
+    """:func:`inertance_h1` followed by :func:`fit_sdof` with the window passed on, and
+    :func:`check_sdof_fit`: a fit that does not describe the data raises
+    :class:`~corrmeas.errors.FitError` instead of returning parameters."""
     est = inertance_h1(test, nfft=nfft, force_window=force_window, exp_window=exp_window)
-    return fit_sdof(est.freq_hz, est.h1, est.coherence, band, exp_window=est.exp_window_s)
+    fit = fit_sdof(est.freq_hz, est.h1, est.coherence, band, exp_window=est.exp_window_s)
+    check_sdof_fit(fit, est)
+    return fit
+
+
+def sdof_inertance(fit: SdofFit, est: InertanceEstimate) -> NDArray[np.complex128]:
+    """The fitted SDOF inertance on ``est``'s frequencies, in the plane of its window."""
+    shift = 0.0 if est.exp_window_s is None else 1.0 / est.exp_window_s
+    return _inertance(est.freq_hz, shift, fit.mass_kg, fit.damping_n_s_per_m,
+                      fit.stiffness_n_per_m)
+
+
+MAX_RESIDUAL = 0.05
+"""Greatest coherence-weighted relative RMS misfit of an accepted fit (5 %)."""
+
+
+def has_resonance(h1: ArrayLike) -> bool:
+    """Whether the response passes through quadrature with the force in the frequencies
+    given (a resonance: the receptance ``−H1/ω²`` lags by 90°, so its real part changes
+    sign). A stiffness alone (in phase) or a mass alone (in antiphase) never does."""
+    re = np.real(-np.asarray(h1, dtype=complex))
+    return bool(np.any(re > 0) and np.any(re < 0))
+
+
+def check_sdof_fit(fit: SdofFit, est: InertanceEstimate) -> None:
+    """Raise :class:`~corrmeas.errors.FitError` (one line) unless the SDOF fit describes
+    the data: a resonance in the coherent band (γ² ≥ 0.9 around the most coherent
+    frequency), 0 < ζ < 1, the natural frequency inside the fitted band and a residual of
+    at most :data:`MAX_RESIDUAL`."""
+    usable = np.isfinite(est.h1) & np.isfinite(est.coherence) & (est.freq_hz > 0)
+    seg = _coherent_segment(np.where(usable, est.coherence, 0.0)) & usable
+    f = est.freq_hz[seg]
+    if f.size < 4 or not has_resonance(est.h1[seg]):
+        band = f"{f[0]:.0f}–{f[-1]:.0f} Hz" if f.size else "(none)"
+        raise FitError(f"no resonance in the coherent band {band}: the response never lags "
+                       "the force by 90°, so the data identify no resonance")
+    lo, hi = fit.band_hz
+    if not 0.0 < fit.damping_ratio < 1.0:
+        raise FitError(f"damping ratio {fit.damping_ratio:.3g} is not physical (need 0 < ζ < 1)")
+    if not lo <= fit.f_n_hz <= hi:
+        raise FitError(f"natural frequency {fit.f_n_hz:.1f} Hz lies outside the fitted band "
+                       f"{lo:.0f}–{hi:.0f} Hz")
+    if fit.residual > MAX_RESIDUAL:
+        raise FitError(f"fit residual {fit.residual:.0%} exceeds {MAX_RESIDUAL:.0%}: a single "
+                       f"degree of freedom does not describe the inertance in {lo:.0f}–{hi:.0f} "
+                       "Hz (try --model double-beam)")
 
 
 def format_fit(fit: SdofFit) -> str:

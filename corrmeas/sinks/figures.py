@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
+from corrmeas.dynamics.hammer import InertanceEstimate
 from corrmeas.dynamics.transfer import AxleboxTransfer
 
 
@@ -26,6 +28,40 @@ def plot_transfer(path: Path, t: AxleboxTransfer, title: str) -> None:
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_hammer_fit(path: Path, est: InertanceEstimate, fitted: NDArray[np.complex128] | None,
+                    band_hz: tuple[float, float], title: str) -> None:
+    """Measured H1 inertance (modulus, phase) against the fitted model, with the coherence
+    and the fitted band shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = est.freq_hz
+    sel = (f > 0) & (f <= 1.2 * band_hz[1])
+    fig, (a1, a2, a3) = plt.subplots(3, 1, sharex=True, figsize=(8, 8), dpi=120,
+                                     gridspec_kw={"height_ratios": [3, 2, 1.2]})
+    a1.semilogy(f[sel], np.abs(est.h1[sel]), "k", lw=1.0, label="measured H1")
+    a2.plot(f[sel], np.degrees(np.angle(est.h1[sel])), "k", lw=1.0)
+    if fitted is not None:
+        a1.semilogy(f[sel], np.abs(fitted[sel]), "C3", lw=1.6, label="fitted model")
+        a2.plot(f[sel], np.degrees(np.angle(fitted[sel])), "C3", lw=1.6)
+    a3.plot(f[sel], est.coherence[sel], "C0", lw=1.0)
+    for ax in (a1, a2, a3):
+        ax.axvspan(*band_hz, color="C2", alpha=0.08)
+        ax.grid(True, which="both", alpha=0.3)
+    a1.set_ylabel("|A/F| (1/kg)")
+    a1.legend()
+    a1.set_title(title)
+    a2.set_ylabel("phase (°)")
+    a3.set_ylabel("coherence γ²")
+    a3.set_ylim(0, 1.05)
+    a3.set_xlabel("frequency (Hz)")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
