@@ -7,7 +7,6 @@ irregularity) that ends up in the report and on the terminal.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import queue
@@ -25,6 +24,7 @@ from corrmeas.analysis.axles import seen_by
 from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineOutput, PipelineSettings
+from corrmeas.report_format import finding_dict, jsonable
 from corrmeas.reporting.grinding import (
     GrindingRow,
     merge_rows,
@@ -415,18 +415,6 @@ class Session:
         }
 
 
-def finding_dict(channel: int, f: Finding,
-                 seen_by_channels: tuple[int, ...] | None = None) -> dict[str, Any]:
-    """A finding as a report entry (SI lengths, µm amplitudes in ``*_um`` fields);
-    ``seen_by_channels``: the channels of its rail that found it too (itself included)."""
-    d = dataclasses.asdict(f)
-    d["channel"] = channel
-    d["seen_by_channels"] = [channel] if seen_by_channels is None else list(seen_by_channels)
-    d["harmonics"] = list(f.harmonics)
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in d.items()}
-
-
 def grinding_dict(r: GrindingRow) -> dict[str, Any]:
     """A grinding stretch as a report entry (m; µm in ``*_um``)."""
     return {"rail": r.rail, "channel": r.channel, "start_m": r.start_m, "end_m": r.end_m,
@@ -453,10 +441,3 @@ def finding_text(channel: int, f: Finding, seen_by_channels: tuple[int, ...] | N
     also = f"; also ch{', ch'.join(map(str, others))}" if others else ""
     return (f"{f.rail} rail (ch{channel}{also}): {what}, {f.start_m:.1f}–{f.end_m:.1f} m, "
             f"{f.severity}")
-
-
-def jsonable(o: object) -> object:
-    """``json.dumps`` default: numpy scalars as Python values."""
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

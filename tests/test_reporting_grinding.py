@@ -8,6 +8,7 @@ import pytest
 
 from corrmeas.analysis import Profile
 from corrmeas.errors import ConfigError
+from corrmeas.report_format import ReportFinding
 from corrmeas.reporting.grinding import (
     CSV_COLUMNS,
     GrindingRow,
@@ -15,7 +16,6 @@ from corrmeas.reporting.grinding import (
     merge_rows,
     write_csv,
 )
-from corrmeas.reporting.inputs import ReportFinding
 from corrmeas.standards.acceptance import GRASSIE_RMS, assess_profile
 
 DX = 1e-3
@@ -92,7 +92,7 @@ def _finding(**kw):
             "dominant_wavelength_m": 0.05, "band": "30-100mm", "peak_to_peak_um": 30.0,
             "rms_um": 10.0}
     base.update(kw)
-    return ReportFinding(**base)
+    return ReportFinding.from_dict(base, "test finding")
 
 
 def test_rows_from_findings_only_where_there_is_no_profile():

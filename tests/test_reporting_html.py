@@ -8,9 +8,9 @@ import pytest
 
 from corrmeas.analysis import Profile
 from corrmeas.analysis import synthetic as sy
+from corrmeas.report_format import ReportFinding
 from corrmeas.reporting.grinding import grinding_list
 from corrmeas.reporting.html import ReportContent, SpectrumEntry, render_html, write_html
-from corrmeas.reporting.inputs import ReportFinding
 from corrmeas.standards.acceptance import GRASSIE_PTP, GRASSIE_RMS, assess_profile
 from corrmeas.standards.defects import DipInput, ImpactVehicle, assess_dips
 from corrmeas.standards.en15610 import roughness_spectrum
@@ -28,10 +28,15 @@ def content():
     p = Profile.from_height(h, chainage_start_m=1000.0)
     acc = assess_profile(p, GRASSIE_RMS, channel=0)
     findings = (
-        ReportFinding("left", "corrugation", 1120.0, 1150.0, 1135.0, 30.0, "high", 0, 0.05,
-                      "30-100mm", 40.0, 14.1),
-        ReportFinding("left", "weld", 1199.75, 1200.35, 1200.0, 0.6, "high", 0,
-                      depth_um=300.0, speed_ms=20.0),
+        ReportFinding.from_dict({
+            "rail": "left", "kind": "corrugation", "start_m": 1120.0, "end_m": 1150.0,
+            "chainage_m": 1135.0, "length_m": 30.0, "severity": "high", "channel": 0,
+            "dominant_wavelength_m": 0.05, "band": "30-100mm", "peak_to_peak_um": 40.0,
+            "rms_um": 14.1}, "finding 0"),
+        ReportFinding.from_dict({
+            "rail": "left", "kind": "weld", "start_m": 1199.75, "end_m": 1200.35,
+            "chainage_m": 1200.0, "length_m": 0.6, "severity": "high", "channel": 0,
+            "depth_um": 300.0, "speed_ms": 20.0}, "finding 1"),
     )
     levels, spikes = roughness_spectrum(p.height_m, DX, valid=p.usable)
     dips = assess_dips([DipInput("left", "weld", 1200.0, 1199.75, 1200.35, 3e-4, 0, 20.0)],

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from corrmeas.errors import ConfigError
-from corrmeas.reporting.inputs import ReportFinding
+from corrmeas.report_format import ReportFinding
 from corrmeas.standards.acceptance import (
     DEFAULT_CRITERIA,
     AcceptanceCriteria,

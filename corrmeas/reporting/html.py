@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from corrmeas.report_format import ReportFinding
 from corrmeas.reporting.grinding import GrindingRow
-from corrmeas.reporting.inputs import ReportFinding
 from corrmeas.standards.acceptance import AcceptanceCriteria, AcceptanceResult
 from corrmeas.standards.defects import DipAssessment
 from corrmeas.standards.en15610 import RoughnessLevels

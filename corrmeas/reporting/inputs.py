@@ -1,7 +1,8 @@
 """Reading what a replay leaves behind: the JSON report and the profile export.
 
 * :func:`read_report` — ``corrmeas replay RUN --report OUT.json``: ``{"findings":
-  [...], "summary": {...}}``; each finding becomes a :class:`ReportFinding`.
+  [...], "summary": {...}}``; each finding becomes a
+  :class:`~corrmeas.report_format.ReportFinding` (the format: :mod:`corrmeas.report_format`).
 * :func:`read_profiles` — ``--profile OUT.parquet`` (one :class:`ChannelProfile` per
   channel; absent grid indices are missing data, never interpolated) or a
   two-column CSV of distance (m) and height (µm) on a uniform grid.
@@ -16,12 +17,12 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from corrmeas.analysis.profile import Profile
 from corrmeas.errors import ConfigError, LogFormatError
+from corrmeas.report_format import RunReport, report_from_dict
 
 _PARQUET_MAGIC = b"PAR1"
 _PROFILE_COLUMNS = ("channel", "rail", "index", "height_m")
@@ -193,95 +194,6 @@ def _read_csv(path: Path) -> ChannelProfile:
 # --------------------------------------------------------------------------- report
 
 
-@dataclass(frozen=True)
-class ReportFinding:
-    """A finding as stored in the replay's JSON report (SI lengths, µm amplitudes)."""
-
-    rail: str
-    kind: str
-    start_m: float
-    end_m: float
-    chainage_m: float
-    length_m: float
-    severity: str
-    channel: int | None = None
-    dominant_wavelength_m: float | None = None
-    band: str | None = None
-    peak_to_peak_um: float | None = None
-    rms_um: float | None = None
-    depth_um: float | None = None
-    speed_ms: float | None = None
-    count: int = 1
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any], where: str) -> ReportFinding:
-        """From a report entry; ``where`` names it in error messages."""
-
-        def num(key: str, required: bool = False) -> float | None:
-            v = d.get(key)
-            if v is None:
-                if required:
-                    raise LogFormatError(f"{where}: missing {key!r}")
-                return None
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise LogFormatError(f"{where}: {key} must be a number, got {v!r}")
-            return float(v)
-
-        def text(key: str, required: bool = False) -> str | None:
-            v = d.get(key)
-            if v is None:
-                if required:
-                    raise LogFormatError(f"{where}: missing {key!r}")
-                return None
-            if not isinstance(v, str):
-                raise LogFormatError(f"{where}: {key} must be a string, got {v!r}")
-            return v
-
-        ch = d.get("channel")
-        if ch is not None and (isinstance(ch, bool) or not isinstance(ch, int)):
-            raise LogFormatError(f"{where}: channel must be an integer, got {ch!r}")
-        start, end = num("start_m", True), num("end_m", True)
-        assert start is not None
-        assert end is not None
-        chain = num("chainage_m")
-        length = num("length_m")
-        count = d.get("count", 1)
-        return cls(
-            rail=text("rail", True) or "",
-            kind=text("kind", True) or "",
-            start_m=start,
-            end_m=end,
-            chainage_m=0.5 * (start + end) if chain is None else chain,
-            length_m=end - start if length is None else length,
-            severity=text("severity") or "",
-            channel=ch,
-            dominant_wavelength_m=num("dominant_wavelength_m"),
-            band=text("band"),
-            peak_to_peak_um=num("peak_to_peak_um"),
-            rms_um=num("rms_um"),
-            depth_um=num("depth_um"),
-            speed_ms=num("speed_ms"),
-            count=int(count) if isinstance(count, int) else 1,
-        )
-
-
-@dataclass(frozen=True, eq=False)
-class RunReport:
-    """A replay's JSON report.
-
-    Attributes
-    ----------
-    path : str
-    findings : tuple of ReportFinding
-    summary : dict
-        The report's ``summary`` as written (source, frames, channels, speeds, ...).
-    """
-
-    path: str
-    findings: tuple[ReportFinding, ...]
-    summary: dict[str, Any]
-
-
 def read_report(path: str | Path) -> RunReport:
     """Read and check a replay report."""
     p = Path(path)
@@ -292,22 +204,6 @@ def read_report(path: str | Path) -> RunReport:
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise LogFormatError(f"{p}: not a JSON report: {err}") from err
     return report_from_dict(data, str(p))
-
-
-def report_from_dict(data: Any, where: str) -> RunReport:
-    """Check a report already in memory (as :func:`read_report` reads it from a file, or
-    :attr:`corrmeas.offline.ReplayResult.report`); ``where`` names it in errors."""
-    if not isinstance(data, dict) or not isinstance(data.get("findings"), list):
-        raise LogFormatError(f"{where}: not a corrmeas report (no \"findings\" list)")
-    summary = data.get("summary", {})
-    if not isinstance(summary, dict):
-        raise LogFormatError(f"{where}: \"summary\" must be an object")
-    findings = []
-    for i, f in enumerate(data["findings"]):
-        if not isinstance(f, dict):
-            raise LogFormatError(f"{where}: findings[{i}] is not an object")
-        findings.append(ReportFinding.from_dict(f, f"{where}: findings[{i}]"))
-    return RunReport(where, tuple(findings), summary)
 
 
 def resolve_run(run: str, profile: str | None) -> tuple[Path | None, Path | None]:

@@ -114,7 +114,7 @@ def replay_mcap(path: Path, into: RunInputs) -> None:
     """Replay a recorded MCAP run in-process (:func:`corrmeas.offline.replay`): its report
     and profile into ``into``."""
     from corrmeas.offline import replay
-    from corrmeas.reporting.inputs import report_from_dict
+    from corrmeas.report_format import report_from_dict
     from corrmeas.sources.files import open_recording
 
     rec = open_recording(path)

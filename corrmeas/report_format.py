@@ -1,0 +1,227 @@
+"""The JSON report's format, written and read here: its findings and their fields.
+
+A report finding (``"findings"`` and ``"sleeper_passing"`` entries) is a
+:class:`ReportFinding`: every field of :class:`~corrmeas.analysis.model.Finding`, then
+``channel`` and ``seen_by_channels``. The writer (:func:`finding_dict`, used by
+:mod:`corrmeas.sinks.report`) and the reader (:meth:`ReportFinding.from_dict`, used by
+:mod:`corrmeas.reporting`, :mod:`corrmeas.standards.grinding` and :mod:`corrmeas.runs`)
+both go by that one field list, so the keys written are the fields read.
+
+Lengths are SI (m), amplitudes µm in the ``*_um`` fields; a value that is not finite is
+written as ``null``. This module sits just above the analysis' ground floor (it imports
+:mod:`corrmeas.analysis.model` and :mod:`corrmeas.errors` only), so the standards may read
+report findings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from corrmeas.analysis.model import Finding
+from corrmeas.errors import LogFormatError
+
+
+@dataclass(frozen=True)
+class ReportFinding(Finding):
+    """A finding as a report entry: the :class:`Finding` and where it was found.
+
+    Attributes
+    ----------
+    channel : int or None
+        The accelerometer channel that found it (None: not known).
+    seen_by_channels : tuple of int
+        The channels of its rail that found it too (itself included).
+
+    The fields of :class:`Finding` mean what they mean there. A report that lacks
+    ``chainage_m`` or ``length_m`` is read with the centre and the extent of
+    ``start_m``–``end_m``; one without the path extent with NaN; without ``severity``
+    with ``""``; ``kind`` and ``severity`` are read as the strings written.
+    """
+
+    channel: int | None = None
+    seen_by_channels: tuple[int, ...] = ()
+
+    @classmethod
+    def of(cls, channel: int | None, f: Finding,
+           seen_by_channels: tuple[int, ...] | None = None) -> ReportFinding:
+        """``f`` found by ``channel`` (and by ``seen_by_channels``, default: by itself)."""
+        seen = ((() if channel is None else (channel,)) if seen_by_channels is None
+                else tuple(seen_by_channels))
+        own = {k.name: getattr(f, k.name) for k in dataclasses.fields(Finding)}
+        return cls(**own, channel=channel, seen_by_channels=seen)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The report entry: every field in order (tuples as lists, non-finite → None)."""
+        d = {k.name: getattr(self, k.name) for k in dataclasses.fields(self)}
+        d["harmonics"] = list(self.harmonics)
+        d["seen_by_channels"] = list(self.seen_by_channels)
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], where: str) -> ReportFinding:
+        """From a report entry; ``where`` names it in error messages."""
+        values = {name: read(d, name, where) for name, read in _READERS.items()}
+        for name, fill in _IF_ABSENT.items():
+            if values[name] is None:
+                values[name] = fill(values)
+        filled: dict[str, Any] = {k: _DEFAULTS.get(k) if v is None else v
+                                  for k, v in values.items()}
+        return cls(**filled)
+
+
+#: Report fields that must be there (and not null).
+REQUIRED = ("rail", "kind", "start_m", "end_m")
+
+#: Fields a :class:`Finding` requires that an older or hand-made report may lack.
+_IF_ABSENT: dict[str, Callable[[dict[str, Any]], Any]] = {
+    "chainage_m": lambda v: 0.5 * (v["start_m"] + v["end_m"]),
+    "length_m": lambda v: v["end_m"] - v["start_m"],
+    "severity": lambda v: "",
+    "path_start_m": lambda v: math.nan,
+    "path_end_m": lambda v: math.nan,
+    "seen_by_channels": lambda v: () if v["channel"] is None else (v["channel"],),
+}
+
+
+def report_fields() -> tuple[str, ...]:
+    """The keys of a report finding, in the order written."""
+    return tuple(k.name for k in dataclasses.fields(ReportFinding))
+
+
+def finding_dict(channel: int, f: Finding,
+                 seen_by_channels: tuple[int, ...] | None = None) -> dict[str, Any]:
+    """A finding as a report entry (SI lengths, µm amplitudes in ``*_um`` fields);
+    ``seen_by_channels``: the channels of its rail that found it too (itself included)."""
+    return ReportFinding.of(channel, f, seen_by_channels).as_dict()
+
+
+def jsonable(o: object) -> object:
+    """``json.dumps`` default: numpy scalars as Python values."""
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# --------------------------------------------------------------------------- reading
+
+_Reader = Callable[[Mapping[str, Any], str, str], Any]
+
+
+def _missing(name: str, where: str) -> LogFormatError:
+    return LogFormatError(f"{where}: missing {name!r}")
+
+
+def _read_number(d: Mapping[str, Any], name: str, where: str) -> float | None:
+    v = d.get(name)
+    if v is None:
+        if name in REQUIRED:
+            raise _missing(name, where)
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise LogFormatError(f"{where}: {name} must be a number, got {v!r}")
+    return float(v)
+
+
+def _read_text(d: Mapping[str, Any], name: str, where: str) -> str | None:
+    v = d.get(name)
+    if v is None:
+        if name in REQUIRED:
+            raise _missing(name, where)
+        return None
+    if not isinstance(v, str):
+        raise LogFormatError(f"{where}: {name} must be a string, got {v!r}")
+    return v
+
+
+def _read_optional_int(d: Mapping[str, Any], name: str, where: str) -> int | None:
+    v = d.get(name)
+    if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+        raise LogFormatError(f"{where}: {name} must be an integer, got {v!r}")
+    return v
+
+
+def _read_int(d: Mapping[str, Any], name: str, where: str) -> int | None:
+    v = d.get(name)  # lenient: anything but an integer reads as the default
+    return int(v) if isinstance(v, int) else None
+
+
+def _read_ints(d: Mapping[str, Any], name: str, where: str) -> tuple[int, ...] | None:
+    v = d.get(name)
+    if v is None:
+        return None
+    if not isinstance(v, list | tuple) or any(
+            isinstance(x, bool) or not isinstance(x, int) for x in v):
+        raise LogFormatError(f"{where}: {name} must be a list of integers, got {v!r}")
+    return tuple(int(x) for x in v)
+
+
+def _reader(name: str, hint: Any) -> _Reader:
+    """How to read a field of type ``hint`` (the report's value types only)."""
+    args = typing.get_args(hint)
+    optional = typing.get_origin(hint) in (typing.Union, types.UnionType) and \
+        type(None) in args
+    base = next((a for a in args if a is not type(None)), hint) if optional else hint
+    if base is float:
+        return _read_number
+    if base is str or typing.get_origin(base) is typing.Literal:
+        return _read_text
+    if base is int:
+        return _read_optional_int if optional else _read_int
+    if typing.get_origin(base) is tuple and typing.get_args(base) == (int, ...):
+        return _read_ints
+    raise TypeError(f"ReportFinding.{name}: no report reader for {hint!r}")
+
+
+def _field_readers() -> dict[str, _Reader]:
+    hints = typing.get_type_hints(ReportFinding)
+    return {k.name: _reader(k.name, hints[k.name]) for k in dataclasses.fields(ReportFinding)}
+
+
+#: A reader per field of :class:`ReportFinding`, in field order (None where absent).
+_READERS: dict[str, _Reader] = _field_readers()
+#: What an absent field is read as, where its dataclass default says.
+_DEFAULTS: dict[str, Any] = {k.name: k.default for k in dataclasses.fields(ReportFinding)
+                             if k.default is not dataclasses.MISSING}
+
+
+@dataclass(frozen=True, eq=False)
+class RunReport:
+    """A replay's JSON report.
+
+    Attributes
+    ----------
+    path : str
+    findings : tuple of ReportFinding
+    summary : dict
+        The report's ``summary`` as written (source, frames, channels, speeds, ...).
+    """
+
+    path: str
+    findings: tuple[ReportFinding, ...]
+    summary: dict[str, Any]
+
+
+def report_from_dict(data: Any, where: str) -> RunReport:
+    """Check a report already in memory (as :func:`corrmeas.reporting.inputs.read_report`
+    reads it from a file, or :attr:`corrmeas.offline.ReplayResult.report`); ``where``
+    names it in errors."""
+    if not isinstance(data, dict) or not isinstance(data.get("findings"), list):
+        raise LogFormatError(f"{where}: not a corrmeas report (no \"findings\" list)")
+    summary = data.get("summary", {})
+    if not isinstance(summary, dict):
+        raise LogFormatError(f"{where}: \"summary\" must be an object")
+    findings = []
+    for i, f in enumerate(data["findings"]):
+        if not isinstance(f, dict):
+            raise LogFormatError(f"{where}: findings[{i}] is not an object")
+        findings.append(ReportFinding.from_dict(f, f"{where}: findings[{i}]"))
+    return RunReport(where, tuple(findings), summary)
