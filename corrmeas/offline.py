@@ -30,10 +30,10 @@ from corrmeas.analysis import Finding
 from corrmeas.config import RunConfig, load_config, parse_config
 from corrmeas.errors import ConfigError, DamagedLogError
 from corrmeas.protocol.dbc import DBC_SHA256
-from corrmeas.reporting.grinding import GrindingRow
 from corrmeas.session import Outputs, Session, Summary
 from corrmeas.sinks.rerun_sink import RerunTarget
 from corrmeas.sources.files import Recording, open_recording
+from corrmeas.standards.grinding import GrindingRow
 
 DEFAULT_BATCH_FRAMES = 16384
 """Frames per batch fed to the pipeline (fewer, larger FFTs than the file's own batches)."""

@@ -25,15 +25,15 @@ from corrmeas.analysis.stores import RowStore
 from corrmeas.config import RunConfig
 from corrmeas.pipeline import GeometryPiece, Pipeline, PipelineOutput, PipelineSettings
 from corrmeas.report_format import finding_dict, jsonable
-from corrmeas.reporting.grinding import (
+from corrmeas.sinks.profile import ProfileWriter
+from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
+from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, StreamingAcceptance
+from corrmeas.standards.grinding import (
     GrindingRow,
     merge_rows,
     rail_stretches,
     rows_from_acceptance,
 )
-from corrmeas.sinks.profile import ProfileWriter
-from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
-from corrmeas.standards.acceptance import DEFAULT_CRITERIA, AcceptanceCriteria, StreamingAcceptance
 
 # the viewer shows the band values as the largest of every 5 output points (0.5 m at the
 # 0.1 m output step; the report, the grinding list and --profile keep every point)

@@ -9,11 +9,11 @@ import pytest
 from corrmeas.analysis import Profile
 from corrmeas.analysis import synthetic as sy
 from corrmeas.report_format import ReportFinding
-from corrmeas.reporting.grinding import grinding_list
 from corrmeas.reporting.html import ReportContent, SpectrumEntry, render_html, write_html
 from corrmeas.standards.acceptance import GRASSIE_PTP, GRASSIE_RMS, assess_profile
 from corrmeas.standards.defects import DipInput, ImpactVehicle, assess_dips
 from corrmeas.standards.en15610 import roughness_spectrum
+from corrmeas.standards.grinding import grinding_list
 
 DX = 1e-3
 

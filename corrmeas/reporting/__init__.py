@@ -1,7 +1,8 @@
-"""Reports built on the standards: the grinding list (CSV) and the offline HTML page.
+"""Reports built on the standards: the offline HTML page and what ``corrmeas report`` reads.
 
 Modules: :mod:`~corrmeas.reporting.inputs` (replay report and profile export),
-:mod:`~corrmeas.reporting.grinding` (the grinding list), :mod:`~corrmeas.reporting.html`
-(the page), :mod:`~corrmeas.reporting.cli` (``corrmeas roughness`` and ``corrmeas
-report``). Nothing is imported here, so that the CLI stays quick to start.
+:mod:`~corrmeas.reporting.html` (the page), :mod:`~corrmeas.reporting.cli` (``corrmeas
+roughness`` and ``corrmeas report``). The grinding list it writes is
+:mod:`corrmeas.standards.grinding`. Nothing is imported here, so that the CLI stays quick
+to start.
 """

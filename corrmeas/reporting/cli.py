@@ -175,9 +175,9 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def report_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
     """Run ``corrmeas report``."""
-    from corrmeas.reporting.grinding import format_table, grinding_list, write_csv
     from corrmeas.reporting.inputs import read_profiles, read_report, resolve_run
     from corrmeas.standards.acceptance import assess_profile, load_criteria
+    from corrmeas.standards.grinding import format_table, grinding_list, write_csv
 
     out = out or sys.stdout
     report_path, profile_path = resolve_run(args.run, args.profile)

@@ -25,10 +25,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from corrmeas.report_format import ReportFinding
-from corrmeas.reporting.grinding import GrindingRow
 from corrmeas.standards.acceptance import AcceptanceCriteria, AcceptanceResult
 from corrmeas.standards.defects import DipAssessment
 from corrmeas.standards.en15610 import RoughnessLevels
+from corrmeas.standards.grinding import GrindingRow
 from corrmeas.standards.iso3095 import exceedance
 
 FloatArray = NDArray[np.float64]

@@ -9,14 +9,14 @@ import pytest
 from corrmeas.analysis import Profile
 from corrmeas.errors import ConfigError
 from corrmeas.report_format import ReportFinding
-from corrmeas.reporting.grinding import (
+from corrmeas.standards.acceptance import GRASSIE_RMS, assess_profile
+from corrmeas.standards.grinding import (
     CSV_COLUMNS,
     GrindingRow,
     grinding_list,
     merge_rows,
     write_csv,
 )
-from corrmeas.standards.acceptance import GRASSIE_RMS, assess_profile
 
 DX = 1e-3
 
@@ -147,8 +147,8 @@ def test_summary_counts_a_stretch_both_axles_flag_once():
     """Both axles of a rail run over the same rail: the run summary merges their rows per
     rail (interval union), so one corrugated 400 m stretch seen by channels 0 and 2 is
     one stretch of 400 m to grind on the left rail, not two of 800 m."""
-    from corrmeas.reporting.grinding import rail_stretches
     from corrmeas.session import Summary
+    from corrmeas.standards.grinding import rail_stretches
 
     def row(rail, ch, a, b):
         return GrindingRow(rail, ch, a, b, "30-100mm", "rms", 14e-6, 7e-6, 1.0, ("c",),
