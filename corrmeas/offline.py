@@ -30,7 +30,8 @@ from corrmeas.analysis import Finding
 from corrmeas.config import RunConfig, load_config, parse_config
 from corrmeas.errors import ConfigError, DamagedLogError
 from corrmeas.protocol.dbc import DBC_SHA256
-from corrmeas.session import Outputs, Session, Summary
+from corrmeas.report_format import Summary
+from corrmeas.session import Outputs, Session
 from corrmeas.sinks.rerun_sink import RerunTarget
 from corrmeas.sources.files import Recording, open_recording
 from corrmeas.standards.grinding import GrindingRow

@@ -1,4 +1,4 @@
-"""The JSON report's format, written and read here: its findings and their fields.
+"""The JSON report's format, written and read here: its findings and its summary.
 
 A report finding (``"findings"`` and ``"sleeper_passing"`` entries) is a
 :class:`ReportFinding`: every field of :class:`~corrmeas.analysis.model.Finding`, then
@@ -7,10 +7,13 @@ A report finding (``"findings"`` and ``"sleeper_passing"`` entries) is a
 :mod:`corrmeas.reporting`, :mod:`corrmeas.standards.grinding` and :mod:`corrmeas.runs`)
 both go by that one field list, so the keys written are the fields read.
 
-Lengths are SI (m), amplitudes µm in the ``*_um`` fields; a value that is not finite is
-written as ``null``. This module sits just above the analysis' ground floor (it imports
-:mod:`corrmeas.analysis.model` and :mod:`corrmeas.errors` only), so the standards may read
-report findings.
+:class:`Summary` is the run summary a session keeps (the report's ``"summary"``, and
+the paragraph printed at the end). Lengths are SI (m), amplitudes µm in the ``*_um``
+fields; a value that is not finite is written as ``null``.
+
+This module sits just above the analysis' ground floor (it imports
+:mod:`corrmeas.analysis.model` and :mod:`corrmeas.errors` only), so the standards may
+read report findings and the sinks may be told the summary.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import math
 import types
 import typing
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -225,3 +228,81 @@ def report_from_dict(data: Any, where: str) -> RunReport:
             raise LogFormatError(f"{where}: findings[{i}] is not an object")
         findings.append(ReportFinding.from_dict(f, f"{where}: findings[{i}]"))
     return RunReport(where, tuple(findings), summary)
+
+
+# --------------------------------------------------------------------------- summary
+
+
+@dataclass
+class Summary:
+    """The run summary (also the report's ``summary``)."""
+
+    source: str
+    frames_in: int = 0
+    frames_decoded: int = 0
+    frames_not_analysed: int = 0
+    frames_not_analysed_overload: int = 0
+    irregularities: dict[str, int] = field(default_factory=dict)
+    channels: dict[int, dict[str, Any]] = field(default_factory=dict)
+    speed_ms: dict[str, float] = field(default_factory=dict)
+    distance_m: float = 0.0
+    damage: str | None = None
+    findings: dict[str, int] = field(default_factory=dict)  # count per kind
+    # per kind, the findings that another axle of their rail found too (rails with
+    # more than one channel; corrmeas.analysis.axles)
+    findings_confirmed: dict[str, int] = field(default_factory=dict)
+    # per rail: the union of its channels' grinding rows (both axles of a rail measure
+    # the same rail: a stretch both flag is one stretch, not two)
+    grinding_rails: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def grinding_stretches(self) -> int:
+        """Stretches to grind, over all rails."""
+        return sum(int(r["stretches"]) for r in self.grinding_rails.values())
+
+    @property
+    def grinding_m(self) -> float:
+        """Rail length to grind, m, over all rails."""
+        return sum(float(r["length_m"]) for r in self.grinding_rails.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {
+            "source": self.source,
+            "frames": {"in": self.frames_in, "decoded": self.frames_decoded,
+                       "not_analysed": self.frames_not_analysed,
+                       "not_analysed_overload": self.frames_not_analysed_overload},
+            "irregularities": self.irregularities,
+            "channels": {str(k): v for k, v in self.channels.items()},
+            "speed_ms": self.speed_ms,
+            "distance_m": self.distance_m,
+            "damage": self.damage,
+            "findings": self.findings,
+            "findings_confirmed": self.findings_confirmed,
+            "grinding": {"stretches": self.grinding_stretches, "length_m": self.grinding_m,
+                         "rails": self.grinding_rails},
+        }
+
+    def paragraph(self) -> str:
+        """The one-paragraph summary printed at the end."""
+        irr = {k: v for k, v in self.irregularities.items() if v}
+        irr_text = ", ".join(f"{k} {v}" for k, v in irr.items()) or "none"
+        sp = self.speed_ms
+        speeds = (f"{sp['min'] * 3.6:.0f}–{sp['max'] * 3.6:.0f} km/h (mean "
+                  f"{sp['mean'] * 3.6:.0f})" if sp else "no speed")
+        text = (f"{self.source}: {self.distance_m:.1f} m analysed at {speeds}; "
+                f"{self.frames_in} frames in, {self.frames_decoded} decoded, "
+                f"{self.frames_not_analysed} not analysed; irregularities: {irr_text}.")
+        found = ", ".join(f"{k} {v}" for k, v in sorted(self.findings.items())) or "none"
+        conf = ", ".join(f"{k} {v}" for k, v in sorted(self.findings_confirmed.items()) if v)
+        text += f" Findings: {found}" + (
+            f" (also found by another axle of their rail: {conf})." if conf else ".")
+        if self.grinding_stretches:
+            per_rail = "; ".join(
+                f"{rail} rail {r['stretches']} stretch(es), {r['length_m']:.1f} m"
+                for rail, r in sorted(self.grinding_rails.items()) if r["stretches"])
+            text += (f" To grind: {per_rail} (criteria grassie-rms; `corrmeas report` for "
+                     "the list).")
+        if self.damage:
+            text += f" Damage: {self.damage}."
+        return text

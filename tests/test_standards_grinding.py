@@ -147,7 +147,7 @@ def test_summary_counts_a_stretch_both_axles_flag_once():
     """Both axles of a rail run over the same rail: the run summary merges their rows per
     rail (interval union), so one corrugated 400 m stretch seen by channels 0 and 2 is
     one stretch of 400 m to grind on the left rail, not two of 800 m."""
-    from corrmeas.session import Summary
+    from corrmeas.report_format import Summary
     from corrmeas.standards.grinding import rail_stretches
 
     def row(rail, ch, a, b):

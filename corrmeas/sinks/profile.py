@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from corrmeas.pipeline import GeometryPiece
+from corrmeas.pipeline import GeometryPiece, PipelineOutput
+from corrmeas.sinks.base import RunEnd
 
 _SCHEMA_FIELDS = (
     ("channel", "int8"),
@@ -39,7 +40,8 @@ _SCHEMA_FIELDS = (
 
 
 class ProfileWriter:
-    """Streams :class:`GeometryPiece` objects into a Parquet file."""
+    """Streams :class:`GeometryPiece` objects into a Parquet file (a
+    :class:`~corrmeas.sinks.base.Sink`: the geometry of every output)."""
 
     def __init__(self, path: Path, dx_m: float, chainage_start_m: float, chainage_sign: int
                  ) -> None:
@@ -72,8 +74,12 @@ class ProfileWriter:
         self._writer.write_table(pa.table(cols, schema=self.schema))
         self.points += sum(n)
 
-    def close(self) -> None:
-        """Finish the file."""
+    def on_output(self, out: PipelineOutput) -> None:
+        """Append the output's geometry."""
+        self.write(out.geometry)
+
+    def close(self, run: RunEnd | None = None) -> None:
+        """Finish the file (``run`` is not needed)."""
         self._writer.close()
 
 

@@ -17,6 +17,11 @@ Entities (µm for display, labelled in the entity name; SI everywhere else):
 - ``speed_kmh``; ``findings`` and ``irregularities`` — text log entries at their chainage
 - ``map/findings`` — findings as GPS points, where the run has GPS
 
+:class:`RerunSink` is a :class:`~corrmeas.sinks.base.Sink`: :meth:`RerunSink.on_output`
+logs each pipeline output as it comes, :meth:`RerunSink.close` what only the run's end
+knows (findings, irregularities, the grinding list, spectrograms, the map) and finishes
+the recording. Its other methods log one kind of entity each.
+
 Everything is sent in bulk with ``send_columns`` (one call per piece), never one
 ``log`` call per sample. The recording goes to an ``.rrd`` file (no viewer needed), or
 to a viewer (``connect``), or is served on 127.0.0.1 (``serve``).
@@ -25,8 +30,10 @@ to a viewer (``connect``), or is served on 127.0.0.1 (``serve``).
 from __future__ import annotations
 
 import functools
+import math
 import time
-from collections.abc import Sequence
+from array import array
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,9 +41,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from corrmeas.pipeline import GeometryPiece
+from corrmeas.analysis.model import Finding
+from corrmeas.analysis.spectrum import SectionSpectrum, Spectrogram
+from corrmeas.analysis.stores import RowStore
+from corrmeas.pipeline import GeometryPiece, PipelineOutput
+from corrmeas.sinks.base import RunEnd
 
 TIMELINE = "chainage_mm"
+# the viewer shows the band values as the largest of every 5 output points (0.5 m at the
+# 0.1 m output step; the report, the grinding list and --profile keep every point)
+BAND_DISPLAY_POINTS = 5
 
 
 @dataclass(frozen=True)
@@ -123,11 +137,34 @@ def bar_values_column(values: NDArray[np.float64]) -> Any:
                                              fields=[t.field(i) for i in range(3)]))
 
 
+def finding_text(channel: int, f: Finding, seen_by_channels: tuple[int, ...] | None = None
+                 ) -> str:
+    """One line describing a finding, for the timeline (with the other channels of its
+    rail that found it too)."""
+    if f.kind == "corrugation" and f.dominant_wavelength_m is not None:
+        what = (f"corrugation λ = {f.dominant_wavelength_m * 1e3:.0f} mm ({f.band}), "
+                f"{f.peak_to_peak_um or 0:.0f} µm p-p")
+    elif f.kind == "wheel":
+        what = f"wheel defect (orders {list(f.harmonics)})"
+    else:
+        what = f"{f.kind}, depth {f.depth_um or 0:.0f} µm over {f.length_m * 1e3:.0f} mm"
+    others = [c for c in (seen_by_channels or ()) if c != channel]
+    also = f"; also ch{', ch'.join(map(str, others))}" if others else ""
+    return (f"{f.rail} rail (ch{channel}{also}): {what}, {f.start_m:.1f}–{f.end_m:.1f} m, "
+            f"{f.severity}")
+
+
 class RerunSink:
-    """Writes the run to a Rerun recording."""
+    """Writes the run to a Rerun recording.
+
+    ``rails``: ``(channel, rail)`` of every channel, in the configuration's order;
+    ``spectra_of``: the channels whose section spectra are logged (default: all; a
+    session gives one channel per rail, whose sections do not overlap).
+    """
 
     def __init__(self, target: RerunTarget, *, recording_name: str,
                  rails: Sequence[tuple[int, str]], band_names: Sequence[str] = (),
+                 spectra_of: Collection[int] | None = None,
                  display_step_m: float = 1e-2,
                  buffer_rows: int = 200_000, flush_interval_s: float | None = None) -> None:
         import rerun as rr
@@ -145,7 +182,13 @@ class RerunSink:
                                                  server_memory_limit="25%"))
         self.rec.send_recording_name(recording_name)
         self.rails = list(rails)
+        self._rail = dict(self.rails)
         self.band_names = list(band_names)
+        self.spectra_of = set(self._rail if spectra_of is None else spectra_of)
+        # the spectrogram's columns, compact and on disk (not the sections: they grow
+        # with the run): channel -> (mid path m, chainage m, levels dB rows)
+        self._spectro: dict[int, tuple[array[float], array[float], RowStore]] = {}
+        self._spectro_wavelength: dict[int, NDArray[np.float64]] = {}
         self._limit_logged: set[int] = set()
         self._spectrum_channels: set[int] = set()
         self._has_map = False
@@ -289,6 +332,83 @@ class RerunSink:
         self.rec.flush(timeout_sec=1e38 if self._to_file else 1.0)
         self._last_flush = time.monotonic()
 
+    def on_output(self, out: PipelineOutput) -> None:
+        """Log one pipeline output: the geometry and the speed, the band values (the
+        largest of every :data:`BAND_DISPLAY_POINTS`), each section's dominant wavelength
+        and (channels of ``spectra_of``, every other section) its spectrum; keep the
+        sections' levels for the spectrogram at the end."""
+        self._keep_spectrogram(out.sections)
+        if out.geometry:
+            self.geometry(out.geometry)
+        rail = self._rail
+        for ch, trace in out.bands:
+            for i, band in enumerate(trace.bands):
+                ok = trace.valid[i]
+                self.scalars(ch, rail[ch], f"band/{band.name}/p2p_um",
+                             trace.chainage_m[ok], trace.ptp_m[i][ok] * 1e6,
+                             decimate=BAND_DISPLAY_POINTS)
+                self.scalars(ch, rail[ch], f"band/{band.name}/rms_um",
+                             trace.chainage_m[ok], trace.rms_m[i][ok] * 1e6,
+                             decimate=BAND_DISPLAY_POINTS)
+        secs = [(ch, s) for ch, s in out.sections if s.valid]
+        for ch in {c for c, _ in secs}:
+            mine = [s for c, s in secs if c == ch]
+            self.scalars(ch, rail[ch], "dominant_wavelength_mm",
+                         np.array([s.chainage_m for s in mine]),
+                         np.array([s.dominant_wavelength_m * 1e3 for s in mine]))
+            if ch in self.spectra_of:
+                for s in mine:
+                    if s.index % 2 == 0:
+                        self.spectrum(ch, rail[ch], s.chainage_m, s.level_db,
+                                      s.level_wavelength_m)
+
+    def _keep_spectrogram(self, sections: list[tuple[int, SectionSpectrum]]) -> None:
+        for ch, sec in sections:
+            if sec.valid:
+                if ch not in self._spectro:
+                    self._spectro[ch] = (array("d"), array("d"), RowStore(sec.level_db.size))
+                mid, chain, lev = self._spectro[ch]
+                mid.append(0.5 * (sec.path_start_m + sec.path_end_m))
+                chain.append(sec.chainage_m)
+                lev.append(sec.level_db)
+                self._spectro_wavelength.setdefault(ch, np.asarray(sec.level_wavelength_m))
+
+    def _log_run_end(self, run: RunEnd) -> None:
+        """What the run's end knows: irregularities and findings (text log and map), the
+        grinding list, the spectrograms."""
+        placed = [(c, e) for c, e in run.events if math.isfinite(c)]
+        self.text("irregularities", [c for c, _ in placed],
+                  [f"{e.kind} ch{e.channel}: {e.count} {e.detail}".strip()
+                   for _, e in placed], ["WARN"] * len(placed))
+        fnd = sorted(((ch, f, seen) for (ch, f), seen in
+                      zip(run.findings, run.seen_by, strict=True)),
+                     key=lambda c: c[1].chainage_m)
+        texts = [finding_text(ch, f, seen) for ch, f, seen in fnd]
+        self.text("findings", [f.chainage_m for _, f, _ in fnd], texts,
+                  ["ERROR" if f.severity == "high" else "WARN" if f.severity == "medium"
+                   else "INFO" for _, f, _ in fnd])
+        self.grinding([
+            (r.channel if r.channel is not None else -1, r.rail, r.start_m, r.end_m,
+             r.worst_value_m / r.limit_m,
+             f"grind {r.rail} (ch{r.channel}) {min(r.start_m, r.end_m):.0f}–"
+             f"{max(r.start_m, r.end_m):.0f} m: {r.metric} {r.worst_band} "
+             f"{r.worst_value_m * 1e6:.1f} µm > {r.limit_m * 1e6:.3g} µm")
+            for r in run.grinding])
+        for ch, rail in self.rails:
+            if ch in self._spectro:
+                mid, chain, lev = self._spectro[ch]
+                sg = Spectrogram(np.array(mid), np.array(chain),
+                                 self._spectro_wavelength[ch], lev.array())
+                self.spectrogram(ch, rail, sg.level_db.T, sg.wavelength_m)
+        track = run.gps_track
+        if track and fnd:
+            gc = np.array([t[0] for t in track])
+            order = np.argsort(gc)
+            at = [f.chainage_m for _, f, _ in fnd]
+            lat = np.interp(at, gc[order], np.array([t[1] for t in track])[order])
+            lon = np.interp(at, gc[order], np.array([t[2] for t in track])[order])
+            self.geo_points(np.column_stack([lat, lon]), texts)
+
     def geometry(self, pieces: list[GeometryPiece]) -> None:
         """Log reconstructed geometry pieces (decimated) and the speed."""
         for p in pieces:
@@ -381,8 +501,11 @@ class RerunSink:
         self.rec.log("map/findings", self.rr.GeoPoints(lat_lon=lat_lon, radii=4.0), static=True)
         self._has_map = True
 
-    def close(self) -> None:
-        """Flush and close the recording (the .rrd gets its footer)."""
+    def close(self, run: RunEnd | None = None) -> None:
+        """Log what the end of ``run`` knows (if given), flush and close the recording
+        (the .rrd gets its footer)."""
+        if run is not None:
+            self._log_run_end(run)
         self.flush_series(final=True)
         if self._range is not None:
             self._send_blueprint()
