@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +32,7 @@ from corrmeas.errors import ConfigError, DamagedLogError
 from corrmeas.protocol.dbc import DBC_SHA256
 from corrmeas.report_format import Summary
 from corrmeas.session import Outputs, Session
+from corrmeas.sinks.base import Sink
 from corrmeas.sinks.rerun_sink import RerunTarget
 from corrmeas.sources.files import Recording, open_recording
 from corrmeas.standards.grinding import GrindingRow
@@ -118,6 +119,7 @@ def replay(
     profile: str | os.PathLike[str] | None = None,
     batch_frames: int | None = DEFAULT_BATCH_FRAMES,
     on_batch: Callable[[Session, np.ndarray], None] | None = None,
+    sinks: Sequence[Sink] = (),
 ) -> ReplayResult:
     """Replay a recorded run through the measurement chain.
 
@@ -136,6 +138,9 @@ def replay(
         as they are read.
     on_batch : callable, optional
         ``on_batch(session, batch)`` after each batch (progress display).
+    sinks : sequence of Sink
+        More sinks (:class:`~corrmeas.sinks.base.Sink`): each is given every pipeline
+        output and, once, the run's end; an error one raises stops the replay with it.
 
     Returns
     -------
@@ -146,7 +151,7 @@ def replay(
     outputs = Outputs(rerun=rerun, report=Path(report) if report is not None else None,
                       profile=Path(profile) if profile is not None else None)
     allocator.tune()  # memory does not creep up with the run's length
-    session = Session(cfg, outputs, source=str(rec.path))
+    session = Session(cfg, outputs, source=str(rec.path), sinks=sinks)
     batches = rec.batches() if batch_frames is None else _coalesce(rec.batches(), batch_frames)
     damage: str | None = None
     try:
