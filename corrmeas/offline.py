@@ -31,8 +31,10 @@ from corrmeas.config import RunConfig, load_config, parse_config
 from corrmeas.errors import ConfigError, DamagedLogError
 from corrmeas.protocol.dbc import DBC_SHA256
 from corrmeas.report_format import Summary
+from corrmeas.reporting.inputs import ChannelProfile
 from corrmeas.session import Outputs, Session
 from corrmeas.sinks.base import Sink
+from corrmeas.sinks.profile import ProfileKeeper
 from corrmeas.sinks.rerun_sink import RerunTarget
 from corrmeas.sources.files import Recording, open_recording
 from corrmeas.standards.grinding import GrindingRow
@@ -65,6 +67,8 @@ class ReplayResult:
         Where the file is damaged (everything before it was processed), else None.
     profile_points : int
         Grid points written to ``profile`` (0 when none was asked for).
+
+    With ``replay(..., keep_profiles=True)``, :meth:`profiles` hands over the geometry.
     """
 
     path: Path
@@ -76,6 +80,18 @@ class ReplayResult:
     report: dict[str, Any] = field(repr=False)
     damage: str | None = None
     profile_points: int = 0
+    _kept: ProfileKeeper | None = field(default=None, repr=False, compare=False)
+
+    def profiles(self) -> list[ChannelProfile]:
+        """The reconstructed geometry, one
+        :class:`~corrmeas.reporting.inputs.ChannelProfile` per channel with points (by
+        channel), equal to what ``profile=`` writes and
+        :func:`~corrmeas.reporting.inputs.read_profiles` reads back. Needs
+        ``replay(..., keep_profiles=True)``; each call reads the kept points anew."""
+        if self._kept is None:
+            raise ValueError("the profiles were not kept: replay(..., keep_profiles=True)")
+        return [ChannelProfile(ch, prof, f"{self.path} (replayed)")
+                for ch, prof in self._kept.profiles()]
 
     def findings_table(self) -> Any:
         """The report's findings as a ``pyarrow.Table`` (one row per finding; SI lengths,
@@ -120,6 +136,7 @@ def replay(
     batch_frames: int | None = DEFAULT_BATCH_FRAMES,
     on_batch: Callable[[Session, np.ndarray], None] | None = None,
     sinks: Sequence[Sink] = (),
+    keep_profiles: bool = False,
 ) -> ReplayResult:
     """Replay a recorded run through the measurement chain.
 
@@ -141,6 +158,9 @@ def replay(
     sinks : sequence of Sink
         More sinks (:class:`~corrmeas.sinks.base.Sink`): each is given every pipeline
         output and, once, the run's end; an error one raises stops the replay with it.
+    keep_profiles : bool
+        Keep the geometry (in a temporary file, not in memory) for
+        :meth:`ReplayResult.profiles`; off by default.
 
     Returns
     -------
@@ -151,7 +171,9 @@ def replay(
     outputs = Outputs(rerun=rerun, report=Path(report) if report is not None else None,
                       profile=Path(profile) if profile is not None else None)
     allocator.tune()  # memory does not creep up with the run's length
-    session = Session(cfg, outputs, source=str(rec.path), sinks=sinks)
+    kept = ProfileKeeper() if keep_profiles else None
+    session = Session(cfg, outputs, source=str(rec.path),
+                      sinks=[*sinks, kept] if kept is not None else sinks)
     batches = rec.batches() if batch_frames is None else _coalesce(rec.batches(), batch_frames)
     damage: str | None = None
     try:
@@ -166,7 +188,7 @@ def replay(
     report_data = json.loads(session.report_text)
     return ReplayResult(rec.path, cfg, summary, list(session.findings), list(session.seen_by),
                         list(session.grinding), report_data, damage,
-                        session.profile.points if session.profile is not None else 0)
+                        session.profile.points if session.profile is not None else 0, kept)
 
 
 def _coalesce(batches: Iterator[np.ndarray], frames: int) -> Iterator[np.ndarray]:

@@ -31,7 +31,6 @@ import datetime as _dt
 import json
 import math
 import sys
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -112,7 +111,7 @@ def _read_profile(path: Path, into: RunInputs) -> None:
 
 def replay_mcap(path: Path, into: RunInputs) -> None:
     """Replay a recorded MCAP run in-process (:func:`corrmeas.offline.replay`): its report
-    and profile into ``into``."""
+    and its profiles (handed over in memory, no file) into ``into``."""
     from corrmeas.offline import replay
     from corrmeas.report_format import report_from_dict
     from corrmeas.sources.files import open_recording
@@ -122,14 +121,11 @@ def replay_mcap(path: Path, into: RunInputs) -> None:
         raise ConfigError(f"{path}: the run carries no configuration; replay it with "
                           "`corrmeas replay --vehicle` and give the report and profile")
     into.start_time_ns = rec.start_time_ns
-    with tempfile.TemporaryDirectory(prefix="corrmeas-") as tmp:
-        prof = Path(tmp) / "run.parquet"
-        result = replay(rec, profile=prof, batch_frames=None)
-        into.damage = result.damage
-        into.report = report_from_dict(result.report, f"{path} (replayed)")
-        into.raw_report = result.report
-        if result.profile_points:
-            _read_profile(prof, into)
+    result = replay(rec, batch_frames=None, keep_profiles=True)
+    into.damage = result.damage
+    into.report = report_from_dict(result.report, f"{path} (replayed)")
+    into.raw_report = result.report
+    into.profiles = result.profiles()
     into.sources = [f"replayed {path}"]
 
 

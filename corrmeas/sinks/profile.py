@@ -22,10 +22,12 @@ not interpolated. ``corrmeas roughness`` and pandas/pyarrow read the file direct
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from corrmeas.analysis.profile import Profile
 from corrmeas.pipeline import GeometryPiece, PipelineOutput
 from corrmeas.sinks.base import RunEnd
 
@@ -81,6 +83,68 @@ class ProfileWriter:
     def close(self, run: RunEnd | None = None) -> None:
         """Finish the file (``run`` is not needed)."""
         self._writer.close()
+
+
+class ProfileKeeper:
+    """Keeps a run's geometry to hand it over at the end as one :class:`Profile` per
+    channel: what :class:`ProfileWriter` writes and
+    :func:`corrmeas.reporting.inputs.read_profiles` reads back, without the file.
+
+    The points wait in an anonymous temporary file (gone when the keeper is), so the
+    process's memory does not grow with the run; :meth:`profiles` reads them back. The
+    values are those of the Parquet round trip: heights float64, speeds stored as
+    float32; grid indices with no point are missing (NaN, invalid).
+    """
+
+    def __init__(self) -> None:
+        self._file = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the keeper
+        self._end = 0
+        self._pieces: dict[int, list[tuple[int, int, int]]] = {}  # (first index, n, offset)
+        # per channel, from its first piece: rail, dx_m, chainage_start_m, chainage_sign
+        self._grid: dict[int, tuple[str, float, float, int]] = {}
+        self.points = 0
+
+    def write(self, pieces: list[GeometryPiece]) -> None:
+        """Keep pieces."""
+        for p in pieces:
+            n = p.grid.values.size
+            if n == 0:
+                continue
+            self._file.seek(self._end)
+            self._file.write(np.ascontiguousarray(p.grid.values, np.float64).tobytes())
+            self._file.write(np.ascontiguousarray(p.grid.speed_ms, np.float32).tobytes())
+            self._pieces.setdefault(p.channel, []).append((p.grid.first_index, n, self._end))
+            self._grid.setdefault(p.channel, (p.rail, float(p.grid.dx_m),
+                                              float(p.chainage_start_m), int(p.chainage_sign)))
+            self._end += n * 12
+            self.points += n
+
+    def on_output(self, out: PipelineOutput) -> None:
+        """Keep the output's geometry."""
+        self.write(out.geometry)
+
+    def close(self, run: RunEnd | None = None) -> None:
+        """Nothing to finish: the points stay for :meth:`profiles`."""
+
+    def profiles(self) -> list[tuple[int, Profile]]:
+        """``(channel, profile)`` per channel with points, by channel (read from the
+        file: each call makes new arrays)."""
+        out: list[tuple[int, Profile]] = []
+        self._file.flush()
+        for ch in sorted(self._pieces):
+            pieces = self._pieces[ch]
+            i0 = min(first for first, _, _ in pieces)
+            n = max(first + k for first, k, _ in pieces) - i0
+            h = np.full(n, np.nan)
+            v = np.full(n, np.nan)
+            for first, k, offset in pieces:
+                self._file.seek(offset)
+                raw = self._file.read(k * 12)
+                h[first - i0:first - i0 + k] = np.frombuffer(raw, np.float64, k)
+                v[first - i0:first - i0 + k] = np.frombuffer(raw, np.float32, k, k * 8)
+            rail, dx, c0, sign = self._grid[ch]
+            out.append((ch, Profile(rail, dx, i0 * dx, c0, sign, h, np.isfinite(h), v)))
+        return out
 
 
 def read_profile(path: Path) -> dict[str, np.ndarray]:
