@@ -328,6 +328,36 @@ def _progress(args: argparse.Namespace, total_s: float | None) -> Any:
                 bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s {postfix}")
 
 
+def _add_hammer_parser(sub: Any) -> None:
+    """``corrmeas hammer``: the SDOF or double-beam fit of a hammer test."""
+    h = sub.add_parser(
+        "hammer",
+        help="identify track parameters from a hammer test (H1 inertance + SDOF or "
+        "double-beam fit)",
+        description="Reads a hammer-test CSV (time_s, force_1_n, accel_1_ms2, ...), "
+        "estimates the H1 inertance and its coherence and fits a single degree of freedom "
+        "(default; Esveld (1997) Fig. 31) or the double beam (pad and foundation stiffness "
+        "and damping on a base track), with uncertainties; --track-out writes the fitted "
+        "track model. A fit that does not describe the data exits 3 with one line.",
+    )
+    h.add_argument("file", help="hammer-test CSV")
+    h.add_argument("--model", choices=("sdof", "double-beam"), default="sdof",
+                   help="the model fitted (sdof)")
+    h.add_argument("--base", metavar="PRESET|TRACK.toml",
+                   help="double beam: the track giving rail EI and mass, sleeper mass and "
+                   "spacing, and the start values")
+    h.add_argument("--fit", metavar="NAMES",
+                   help="double beam: parameters to fit, comma-separated, of k1,c1,k2,c2,m2 "
+                   "(k1,c1,k2,c2)")
+    h.add_argument("--band", nargs=2, type=positive_float("--band"), metavar=("LO", "HI"),
+                   help="frequencies to fit, Hz (SDOF: around the peak; double beam: 20 Hz to "
+                   "0.6 x the pinned-pinned frequency, at most 2 kHz)")
+    h.add_argument("--track-out", metavar="OUT.toml", help="double beam: write the track model")
+    h.add_argument("--plot", metavar="OUT.png", help="draw measured vs fitted inertance and the "
+                   "coherence")
+    h.set_defaults(func=_cmd_hammer)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``corrmeas`` argument parser."""
     p = _Parser(prog="corrmeas", description="Rail corrugation from axle-box acceleration.")
@@ -361,32 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--plot", metavar="PATH", help="draw Esveld (1997), Fig. 23 to a PNG")
     t.set_defaults(func=_cmd_transfer)
 
-    h = sub.add_parser(
-        "hammer",
-        help="identify track parameters from a hammer test (H1 inertance + SDOF or "
-        "double-beam fit)",
-        description="Reads a hammer-test CSV (time_s, force_1_n, accel_1_ms2, ...), "
-        "estimates the H1 inertance and its coherence and fits a single degree of freedom "
-        "(default; Esveld (1997) Fig. 31) or the double beam (pad and foundation stiffness "
-        "and damping on a base track), with uncertainties; --track-out writes the fitted "
-        "track model. A fit that does not describe the data exits 3 with one line.",
-    )
-    h.add_argument("file", help="hammer-test CSV")
-    h.add_argument("--model", choices=("sdof", "double-beam"), default="sdof",
-                   help="the model fitted (sdof)")
-    h.add_argument("--base", metavar="PRESET|TRACK.toml",
-                   help="double beam: the track giving rail EI and mass, sleeper mass and "
-                   "spacing, and the start values")
-    h.add_argument("--fit", metavar="NAMES",
-                   help="double beam: parameters to fit, comma-separated, of k1,c1,k2,c2,m2 "
-                   "(k1,c1,k2,c2)")
-    h.add_argument("--band", nargs=2, type=positive_float("--band"), metavar=("LO", "HI"),
-                   help="frequencies to fit, Hz (SDOF: around the peak; double beam: 20 Hz to "
-                   "0.6 x the pinned-pinned frequency, at most 2 kHz)")
-    h.add_argument("--track-out", metavar="OUT.toml", help="double beam: write the track model")
-    h.add_argument("--plot", metavar="OUT.png", help="draw measured vs fitted inertance and the "
-                   "coherence")
-    h.set_defaults(func=_cmd_hammer)
+    _add_hammer_parser(sub)
 
     r = sub.add_parser(
         "replay",

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from corrmeas.analysis.model import SQRT8
 from corrmeas.report_format import ReportFinding
 from corrmeas.standards.acceptance import AcceptanceCriteria, AcceptanceResult
 from corrmeas.standards.defects import DipAssessment
@@ -32,7 +33,6 @@ from corrmeas.standards.grinding import GrindingRow
 from corrmeas.standards.iso3095 import exceedance
 
 FloatArray = NDArray[np.float64]
-_SQRT8 = 2.0 * math.sqrt(2.0)
 _MAX_PLOT_POINTS = 3000
 
 _CSS = """
@@ -164,8 +164,8 @@ def band_figure(result: AcceptanceResult, metric: str = "ptp") -> str:
             if lim.metric == metric:
                 ax.axhline(lim.limit_um, color="C3", lw=1.2, label=f"limit {lim.limit_um:.3g} µm")
             elif metric == "ptp" and lim.metric == "rms":
-                ax.axhline(_SQRT8 * lim.limit_um, color="C3", lw=1.0, ls="--",
-                           label=f"2√2 × RMS limit ({_SQRT8 * lim.limit_um:.3g} µm)")
+                ax.axhline(SQRT8 * lim.limit_um, color="C3", lw=1.0, ls="--",
+                           label=f"2√2 × RMS limit ({SQRT8 * lim.limit_um:.3g} µm)")
         for st in result.failed:
             if any(v.limit.band == band.name for v in st.failing):
                 ax.axvspan(st.start_m, st.end_m, color="C3", alpha=0.12, lw=0)
