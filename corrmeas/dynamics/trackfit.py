@@ -68,12 +68,13 @@ FITTABLE = ("k1", "c1", "k2", "c2", "m2")
 DEFAULT_FIT = ("k1", "c1", "k2", "c2")
 MIN_POINTS = 12
 """Least number of coherent points in the band."""
-IDENTIFIABLE_REL = 0.25
+IDENTIFIABLE_REL = 0.10
 """Greatest relative standard uncertainty of a parameter the data identify."""
 COHERENCE_MIN = 0.9
 DEFAULT_BAND_HZ = (20.0, 2000.0)
 PINNED_PINNED_FRACTION = 0.6
 
+_PARTNER = {"k1": "c1", "k2": "c2"}
 _NAMES = {"k1": "pad stiffness", "c1": "pad damping", "k2": "foundation stiffness",
           "c2": "foundation damping", "m2": "sleeper mass"}
 _UNITS = {"k1": "N/m²", "c1": "N·s/m²", "k2": "N/m²", "c2": "N·s/m²", "m2": "kg/m"}
@@ -84,8 +85,8 @@ def pinned_pinned_hz(beam: DoubleBeam, spacing_m: float) -> float:
     return (math.pi / spacing_m) ** 2 * math.sqrt(beam.EI / beam.m1) / (2.0 * math.pi)
 
 
-def double_beam_inertance(beam: DoubleBeam, freq_hz: NDArray[np.float64], shift: float = 0.0
-                          ) -> NDArray[np.complex128]:
+def double_beam_inertance(beam: DoubleBeam, freq_hz: NDArray[np.float64],
+                          shift: float | NDArray[np.float64] = 0.0) -> NDArray[np.complex128]:
     """Point inertance ``s²·H_r(s)`` of the double beam at ``s = i·2πf + shift``, 1/kg.
 
     With ``shift = 0`` this is ``−ω²·``:meth:`DoubleBeam.receptance`.
@@ -160,7 +161,7 @@ def default_band(base: TrackModel) -> tuple[float, float]:
 
 
 def fit_double_beam(
-    est: InertanceEstimate,
+    est: InertanceEstimate | Sequence[InertanceEstimate],
     base: TrackModel,
     *,
     fit: Sequence[str] = DEFAULT_FIT,
@@ -171,9 +172,11 @@ def fit_double_beam(
 
     Parameters
     ----------
-    est : InertanceEstimate
+    est : InertanceEstimate or sequence of them
         From :func:`~corrmeas.dynamics.hammer.inertance_h1` (its exponential window is
-        taken into account).
+        taken into account). Several tests of one track (on a discretely supported rail:
+        hits at mid-span and above a sleeper) are fitted together: the continuous beam
+        between them.
     base : TrackModel
         Rail EI and m1, sleeper mass m2 (unless fitted) and spacing, and the start values.
     fit : sequence of str
@@ -199,40 +202,80 @@ def fit_double_beam(
     lo, hi = band if band is not None else default_band(base)
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
         raise ConfigError(f"fit band must be 0 < low < high Hz, got ({lo}, {hi})")
-    sel = _selection(est, (lo, hi), coherence_min)
     where = f"{lo:.0f}–{hi:.0f} Hz"
-    if int(sel.sum()) < MIN_POINTS:
-        raise FitError(f"only {int(sel.sum())} frequencies in {where} have coherence >= "
-                       f"{coherence_min}; need >= {MIN_POINTS}")
-    f, h, coh = est.freq_hz[sel], est.h1[sel], est.coherence[sel]
-    shift = 0.0 if est.exp_window_s is None else 1.0 / est.exp_window_s
-    _check_resonance(h, f"{f[0]:.0f}–{f[-1]:.0f} Hz")
+    parts: list[_Part] = []
+    for e in [est] if isinstance(est, InertanceEstimate) else list(est):
+        sel = _selection(e, (lo, hi), coherence_min)
+        if int(sel.sum()) < MIN_POINTS:
+            raise FitError(f"only {int(sel.sum())} frequencies in {where} have coherence >= "
+                           f"{coherence_min}; need >= {MIN_POINTS}")
+        _check_resonance(e.h1[sel], f"{e.freq_hz[sel][0]:.0f}–{e.freq_hz[sel][-1]:.0f} Hz")
+        shift = 0.0 if e.exp_window_s is None else 1.0 / e.exp_window_s
+        parts.append((e.freq_hz[sel], e.h1[sel], e.coherence[sel],
+                      np.full(int(sel.sum()), shift)))
+    if not parts:
+        raise ConfigError("fit_double_beam needs at least one inertance estimate")
+    f, h, coh, shift_a = (np.concatenate(x) for x in zip(*parts, strict=True))
     w = np.sqrt(coh)
     not_identified: dict[str, float] = {}
-    beam, rel = _least_squares(base.double, names, f, h, w, shift)
+    beam, rel = _least_squares(base.double, names, f, h, w, shift_a)
     weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
     while weak and len(weak) < len(rel):  # fix the worst-determined one, fit the rest again
         worst = max(weak, key=lambda n: weak[n])
-        not_identified[worst] = weak[worst]
-        names = tuple(n for n in names if n != worst)
-        beam, rel = _least_squares(replace(beam, **{worst: getattr(base.double, worst)}),
-                                         names, f, h, w, shift)
+        # a layer whose stiffness the data do not identify has no identified damping
+        drop = {worst} | ({_PARTNER[worst]} if worst in _PARTNER else set())
+        for n in drop & set(names):
+            not_identified[n] = rel[n]
+        names = tuple(n for n in names if n not in drop)
+        if not names:
+            break
+        beam, rel = _least_squares(
+            replace(beam, **{n: getattr(base.double, n) for n in drop}), names, f, h, w,
+            shift_a)
         weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
-    if weak:
+    if weak or not names:
         raise FitError(f"the data in {where} identify none of {', '.join(weak)} "
                        f"(uncertainties {', '.join(f'{r:.0%}' for r in weak.values())})")
-    model = double_beam_inertance(beam, f, shift)
-    residual = math.sqrt(float(np.sum(coh * np.abs(model - h) ** 2) / np.sum(coh * np.abs(h) ** 2)))
+    residual = _residual(beam, parts)
     if residual > MAX_RESIDUAL:
         raise FitError(f"fit residual {residual:.0%} exceeds {MAX_RESIDUAL:.0%}: the double "
                        f"beam does not describe the inertance in {where}")
     return DoubleBeamFit(beam, base, names, not_identified, rel, residual,
-                         (float(f[0]), float(f[-1])), int(f.size))
+                         (float(f.min()), float(f.max())), int(f.size))
+
+
+_Part = tuple[NDArray[np.float64], NDArray[np.complex128], NDArray[np.float64],
+              NDArray[np.float64]]
+"""One test's fitted points: frequency, H1, coherence, window shift."""
+
+
+def _residual(beam: DoubleBeam, parts: list[_Part]) -> float:
+    """Coherence-weighted relative RMS misfit, ``sqrt(Σγ²|H_model − H1|²/Σγ²|H1|²)``.
+
+    Several tests (the positions along a bay of a discretely supported rail) are averaged
+    first, at the frequencies they share: the continuous beam describes the bay's mean, not
+    each point of it (between mid-span and a sleeper the inertances differ by more than
+    the fit tolerance near the pad resonance)."""
+    if len(parts) > 1:
+        common = parts[0][0]
+        for p in parts[1:]:
+            common = np.intersect1d(common, p[0])
+        if common.size >= MIN_POINTS and all(np.all(p[3] == parts[0][3][0]) for p in parts):
+            rows = [np.searchsorted(p[0], common) for p in parts]
+            h = np.mean([p[1][r] for p, r in zip(parts, rows, strict=True)], axis=0)
+            coh = np.min([p[2][r] for p, r in zip(parts, rows, strict=True)], axis=0)
+            parts = [(common, h, coh, np.full(common.size, parts[0][3][0]))]
+    num = den = 0.0
+    for f, h, coh, shift in parts:
+        model = double_beam_inertance(beam, f, shift)
+        num += float(np.sum(coh * np.abs(model - h) ** 2))
+        den += float(np.sum(coh * np.abs(h) ** 2))
+    return math.sqrt(num / den)
 
 
 def _least_squares(start: DoubleBeam, names: tuple[str, ...], f: NDArray[np.float64],
-                   h: NDArray[np.complex128], w: NDArray[np.float64], shift: float
-                   ) -> tuple[DoubleBeam, dict[str, float]]:
+                   h: NDArray[np.complex128], w: NDArray[np.float64],
+                   shift: NDArray[np.float64]) -> tuple[DoubleBeam, dict[str, float]]:
     """Least squares over the logs of ``names`` from several starts; the best beam, the
     relative uncertainties."""
     log_h = np.log(h)
