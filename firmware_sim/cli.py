@@ -8,18 +8,26 @@ Commands::
     firmware-sim budget SCENARIO
     firmware-sim check SCENARIO
     firmware-sim examples
+    firmware-sim hammer --track PRESET|TRACK.toml --out FILE.csv [--truth FILE.json]
+                 [--pad-scale X] [--foundation-scale Y] [--position midspan|support|M]
+                 [--hits N] [--fs HZ] [--seed S] [--noise-rel R] [--overwrite] ...
 
 SCENARIO is a scenario TOML file (``docs/scenarios.md``) or the name of a shipped
 example (``tram-urban``, ``mainline-fast``, ``smooth``). Every user-facing failure is
 one line ``firmware-sim: error: ...`` with the exit code of
 :mod:`corrmeas.errors` (2: bad scenario or arguments; nothing is written).
+
+``hammer`` simulates a hammer test on a track preset or track TOML
+(:mod:`firmware_sim.hammer`) and writes the CSV ``corrmeas hammer`` reads.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -150,6 +158,154 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _number(lo: float, *, lo_ok: bool) -> Callable[[str], float]:
+    """argparse type: a finite number > lo (>= lo if lo_ok), the message naming the value."""
+    bound = f">= {lo:g}" if lo_ok else f"> {lo:g}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(v) or v < lo or (v == lo and not lo_ok):
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {text!r}")
+        return v
+
+    return parse
+
+
+def _hits(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"must be >= 2 (the coherence needs 2 hits), got {text!r}")
+    return n
+
+
+def _seed(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return n
+
+
+def _position(text: str) -> str | float:
+    if text in ("midspan", "support"):
+        return text
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be midspan, support or a ring coordinate in m, got {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return x
+
+
+def _check_output(path: str | None, overwrite: bool) -> None:
+    if path is None:
+        return
+    if not Path(path).parent.is_dir():
+        raise ConfigError(f"{path}: folder {Path(path).parent} does not exist")
+    if Path(path).exists() and not overwrite:
+        raise ConfigError(f"{path} exists (use --overwrite)")
+
+
+def _cmd_hammer(args: argparse.Namespace) -> int:
+    import time
+
+    from corrmeas.dynamics.hammer import save_hammer_test
+    from corrmeas.dynamics.presets import load_track
+    from firmware_sim.hammer import hammer_truth, scaled_track, simulate_hammer
+    from firmware_sim.physics.track import DiscreteTrack
+
+    for out in (args.out, args.truth):
+        _check_output(out, args.overwrite)
+    if args.truth is not None and Path(args.truth).resolve() == Path(args.out).resolve():
+        raise ConfigError("--truth and --out name the same file")
+    base = load_track(args.track)
+    model = scaled_track(base, args.pad_scale, args.foundation_scale,
+                         pad_damping_scale=args.pad_damping_scale,
+                         foundation_damping_scale=args.foundation_damping_scale)
+    track = DiscreteTrack.from_track_model(model)
+    t0 = time.perf_counter()
+    sim = simulate_hammer(track, position=args.position, hits=args.hits, fs_hz=args.fs,
+                          duration_s=args.duration, pretrigger_s=args.pretrigger,
+                          pulse_ms=args.pulse_ms, peak_n=args.peak, noise_rel=args.noise_rel,
+                          seed=args.seed)
+    wall = time.perf_counter() - t0
+    scales = {
+        "pad": args.pad_scale,
+        "foundation": args.foundation_scale,
+        "pad_damping": args.pad_scale if args.pad_damping_scale is None
+        else args.pad_damping_scale,
+        "foundation_damping": args.foundation_scale if args.foundation_damping_scale is None
+        else args.foundation_damping_scale,
+    }
+    text = json.dumps(hammer_truth(sim, track, source=args.track, scales=scales, base=base),
+                      indent=2, ensure_ascii=False) + "\n"
+    save_hammer_test(args.out, sim.test)
+    if args.truth is not None:
+        Path(args.truth).write_text(text, encoding="utf-8")
+    print(
+        f"{PROG}: {sim.test.n_hits} hits on {model.name} at {sim.position} "
+        f"({sim.test.n_samples} samples at {sim.test.fs_hz:g} Hz each) to {args.out}; "
+        f"slowest mode {sim.slowest_mode_hz:.0f} Hz decays {sim.decay_db:.0f} dB in the "
+        f"record; {wall:.2f} s",
+        file=sys.stderr,
+    )
+    return EXIT_OK
+
+
+def _add_hammer(sub: argparse._SubParsersAction) -> None:
+    hm = sub.add_parser(
+        "hammer",
+        help="simulate a hammer test on a track (CSV for corrmeas hammer)",
+        description="Simulate a hammer test (Esveld 1997, section 3.6) on the discretely "
+        "supported track of the independent physics tier: half-sine hammer pulses on the "
+        "rail head, rail acceleration beside them. Writes time_s,force_1_n,accel_1_ms2,... "
+        "and optionally the truth JSON (the track parameters simulated).",
+    )
+    pos = _number(0.0, lo_ok=False)
+    nonneg = _number(0.0, lo_ok=True)
+    hm.add_argument("--track", required=True, metavar="PRESET|TRACK.toml",
+                    help="track preset name or track TOML file")
+    hm.add_argument("--pad-scale", type=pos, default=1.0, metavar="X",
+                    help="multiply the pad stiffness k1 (and damping c1) by X (default 1)")
+    hm.add_argument("--foundation-scale", type=pos, default=1.0, metavar="Y",
+                    help="multiply the foundation stiffness k2 (and damping c2) by Y (default 1)")
+    hm.add_argument("--pad-damping-scale", type=nonneg, metavar="X",
+                    help="multiply c1 by X instead (default: the pad scale)")
+    hm.add_argument("--foundation-damping-scale", type=nonneg, metavar="Y",
+                    help="multiply c2 by Y instead (default: the foundation scale)")
+    hm.add_argument("--position", type=_position, default="midspan",
+                    metavar="midspan|support|M", help="hammer and accelerometer: mid-bay "
+                    "(default), above a support, or a ring coordinate in m")
+    hm.add_argument("--hits", type=_hits, default=5, metavar="N", help="hits (default 5)")
+    hm.add_argument("--fs", type=pos, default=20000.0, metavar="HZ",
+                    help="sample rate (default 20000)")
+    hm.add_argument("--duration", type=pos, default=0.25, metavar="S",
+                    help="record length per hit (default 0.25)")
+    hm.add_argument("--pretrigger", type=nonneg, default=0.01, metavar="S",
+                    help="time before the pulse (default 0.01)")
+    hm.add_argument("--pulse-ms", type=pos, default=0.8, metavar="MS",
+                    help="half-sine pulse duration, ±15 %% per hit (default 0.8)")
+    hm.add_argument("--peak", type=pos, default=5000.0, metavar="N",
+                    help="peak force, ±30 %% per hit (default 5000)")
+    hm.add_argument("--noise-rel", type=nonneg, default=0.003, metavar="R",
+                    help="white noise per channel relative to its peak (default 0.003)")
+    hm.add_argument("--seed", type=_seed, default=0, metavar="S", help="random seed (default 0)")
+    hm.add_argument("--out", required=True, metavar="FILE.csv", help="the hammer test CSV")
+    hm.add_argument("--truth", metavar="FILE.json", help="write the truth JSON")
+    hm.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    hm.set_defaults(func=_cmd_hammer)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``firmware-sim`` argument parser."""
     p = _Parser(prog=PROG, description="Simulated axle-box acquisition unit (CAN FD).")
@@ -188,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("examples", help="list the shipped example scenarios")
     e.set_defaults(func=_cmd_examples)
+    _add_hammer(sub)
     return p
 
 

@@ -318,7 +318,7 @@ def _check(
     _scale("pretrigger_s", pretrigger_s, zero_ok=True)
     _scale("noise_rel", noise_rel, zero_ok=True)
     longest = 1e-3 * pulse_ms * (1.0 + PULSE_SPREAD)
-    if longest * fs_hz < 4.0:
+    if 1e-3 * pulse_ms * (1.0 - PULSE_SPREAD) * fs_hz < 4.0:
         raise ConfigError(
             f"pulse_ms={pulse_ms!r} is too short for fs_hz={fs_hz!r}: the shortest pulse "
             "must span at least 4 samples"

@@ -1,4 +1,4 @@
-"""The simulated hammer test on real track (``firmware_sim.hammer``).
+"""The simulated hammer test on real track (``firmware_sim.hammer``, ``firmware-sim hammer``).
 
 The truth is the direct frequency-domain solution of the discrete track,
 :func:`firmware_sim.physics.track.discrete_receptance` (a linear solve per Bloch
@@ -9,7 +9,9 @@ window, which would shift the poles). A few seconds in all.
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,10 +20,13 @@ from corrmeas.dynamics.hammer import (
     HammerTest,
     format_hammer_csv,
     inertance_h1,
+    load_hammer_test,
 )
 from corrmeas.dynamics.presets import load_track
 from corrmeas.errors import ConfigError, PhysicsInputError
+from firmware_sim import cli
 from firmware_sim.hammer import (
+    TRUTH_FORMAT,
     HammerSimulation,
     scaled_track,
     simulate_hammer,
@@ -223,3 +228,71 @@ def test_scaled_track_keeps_loss_factors_unless_told():
     soft = DiscreteTrack.from_track_model(t)
     ratio = soft.static_rail_deflection(1.0) / TRACK.static_rail_deflection(1.0)
     assert ratio == pytest.approx((d0.static_stiffness() / d.static_stiffness()) ** 0.75, rel=0.01)
+
+
+# CLI ------------------------------------------------------------------------------------------
+def _run(argv: list[str]) -> int:
+    """Exit code of ``firmware-sim ARGV`` (argparse's errors exit, the rest return)."""
+    try:
+        return cli.main(argv)
+    except SystemExit as done:
+        return int(done.code or 0)
+
+
+def test_cli_writes_csv_corrmeas_reads_and_truth(tmp_path: Path, capsys):
+    out, truth = tmp_path / "h.csv", tmp_path / "h.json"
+    code = cli.main(["hammer", "--track", "seed-ballasted", "--pad-scale", "1.3",
+                     "--foundation-scale", "0.7", "--position", "support", "--hits", "3",
+                     "--seed", "4", "--out", str(out), "--truth", str(truth)])
+    assert code == 0
+    assert "3 hits" in capsys.readouterr().err
+    test = load_hammer_test(out)
+    assert (test.n_hits, test.fs_hz, test.n_samples) == (3, pytest.approx(20000.0), 5000)
+    doc = json.loads(truth.read_text())
+    assert doc["format"] == TRUTH_FORMAT
+    d0 = SEED.double
+    tr = doc["track"]
+    assert (tr["k1"], tr["c1"], tr["k2"], tr["c2"]) == pytest.approx(
+        (1.3 * d0.k1, 1.3 * d0.c1, 0.7 * d0.k2, 0.7 * d0.c2))
+    assert (tr["EI"], tr["m1"], tr["m2"], tr["spacing_m"]) == (d0.EI, d0.m1, d0.m2, 0.6)
+    assert doc["scales"] == {"pad": 1.3, "foundation": 0.7, "pad_damping": 1.3,
+                             "foundation_damping": 0.7}
+    assert (doc["position"], doc["position_m"]) == ("support", 0.0)
+    assert doc["acquisition"]["seed"] == 4
+    assert len(doc["hits"]) == 3
+    assert doc["creator"].startswith("firmware_sim ")
+    assert "commit" in doc
+    # the same simulation in-process gives the same file
+    same = simulate_hammer_test(DiscreteTrack.from_track_model(scaled_track(SEED, 1.3, 0.7)),
+                                position="support", hits=3, seed=4)
+    assert format_hammer_csv(same) == out.read_text()
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--pad-scale", "-1"], "--pad-scale"),
+    (["--track", "no-such-track"], "no-such-track"),
+    (["--position", "rail"], "--position"),
+    (["--hits", "1"], "--hits"),
+    (["--noise-rel", "x"], "--noise-rel"),
+    (["--duration", "0.02"], "duration_s=0.02"),
+])
+def test_cli_error_is_one_line_exit_2(tmp_path: Path, capsys, args, needle):
+    out = tmp_path / "h.csv"
+    argv = ["hammer", "--track", "seed-ballasted", "--out", str(out)]
+    if "--track" in args:
+        argv = ["hammer", "--out", str(out)]
+    code = _run([*argv, *args])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1
+    assert err.startswith("firmware-sim")
+    assert needle in err
+    assert not out.exists()
+
+
+def test_cli_refuses_to_overwrite(tmp_path: Path, capsys):
+    out = tmp_path / "h.csv"
+    out.write_text("keep")
+    assert _run(["hammer", "--track", "nikex", "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert out.read_text() == "keep"
