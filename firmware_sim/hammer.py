@@ -71,7 +71,7 @@ The slowest mode that the position excites (the least-damped mode with
 between the end of the longest pulse and the end of the record, otherwise the
 spectra leak and :class:`~corrmeas.errors.PhysicsInputError` is raised naming
 the duration needed. Seed-ballasted midspan: the pinned–pinned mode (1255 Hz,
-σ = 99 1/s) needs 70 ms; above a support it has a node and the slowest is the
+σ = 99 1/s) needs 70 ms after the pulse; above a support it has a node and the slowest is the
 heavily damped track mode.
 """
 
