@@ -72,12 +72,15 @@ def _cmd_hammer(args: argparse.Namespace) -> int:
     from corrmeas.dynamics import hammer, trackfit
     from corrmeas.dynamics.presets import load_track
 
-    path = Path(args.file)
-    test = hammer.load_hammer_test(path)
+    paths = [Path(p) for p in args.file]
+    path = paths[0]
+    tests = [hammer.load_hammer_test(p) for p in paths]
     if args.model == "sdof":
         if args.track_out or args.base or args.fit:
             raise ConfigError("--base, --fit and --track-out need --model double-beam")
-        est = hammer.inertance_h1(test)
+        if len(paths) > 1:
+            raise ConfigError(f"--model sdof fits one hammer test, got {len(paths)} files")
+        est = hammer.inertance_h1(tests[0])
         fit = hammer.fit_sdof(est.freq_hz, est.h1, est.coherence,
                               tuple(args.band) if args.band else None,
                               exp_window=est.exp_window_s)
@@ -90,11 +93,12 @@ def _cmd_hammer(args: argparse.Namespace) -> int:
         raise ConfigError("--model double-beam needs --base PRESET|TRACK.toml (the rail, "
                           "sleeper mass and spacing the fit starts from)")
     base = load_track(args.base)
-    est = hammer.inertance_h1(test)
+    ests = [hammer.inertance_h1(t) for t in tests]
+    est = ests[0]
     names = tuple(args.fit.split(",")) if args.fit else trackfit.DEFAULT_FIT
     band = tuple(args.band) if args.band else None
     try:
-        dfit = trackfit.fit_double_beam(est, base, fit=names, band=band)
+        dfit = trackfit.fit_double_beam(ests, base, fit=names, band=band)
     except FitError:
         if args.plot:  # the data alone: they show why
             _plot_hammer(args.plot, est, None, band or trackfit.default_band(base), path)
@@ -106,9 +110,10 @@ def _cmd_hammer(args: argparse.Namespace) -> int:
     print(trackfit.format_double_beam_fit(dfit))
     if args.track_out:
         out = Path(args.track_out)
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        files = ", ".join(f"{p.name} (sha256 {hashlib.sha256(p.read_bytes()).hexdigest()[:16]})"
+                          for p in paths)
         when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-        provenance = (f"hammer test {path.name} (sha256 {digest[:16]}), fitted {when} by "
+        provenance = (f"hammer test {files}, fitted {when} by "
                       f"corrmeas {__version__} on base {base.name}, band "
                       f"{dfit.band_hz[0]:.0f}-{dfit.band_hz[1]:.0f} Hz, residual "
                       f"{dfit.residual:.2%}")
@@ -340,7 +345,8 @@ def _add_hammer_parser(sub: Any) -> None:
         "and damping on a base track), with uncertainties; --track-out writes the fitted "
         "track model. A fit that does not describe the data exits 3 with one line.",
     )
-    h.add_argument("file", help="hammer-test CSV")
+    h.add_argument("file", nargs="+", help="hammer-test CSV; for the double beam on a "
+                   "discretely supported rail, a test at mid-span and one above a sleeper")
     h.add_argument("--model", choices=("sdof", "double-beam"), default="sdof",
                    help="the model fitted (sdof)")
     h.add_argument("--base", metavar="PRESET|TRACK.toml",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +29,8 @@ from corrmeas.dynamics.trackfit import (
     track_toml,
 )
 from corrmeas.errors import FitError
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -114,3 +117,104 @@ def test_hammer_bad_arguments_one_line_exit_2(args, named):
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert named in r.stderr
+
+
+# --- against the simulator's independent hammer test (firmware_sim.hammer) ----------------
+
+hm = pytest.importorskip("firmware_sim.hammer")
+
+
+def _tests(preset: str, pad: float, foundation: float):
+    """Simulated hammer tests of the scaled track (mid-span and above a sleeper on
+    discrete support) and the true track model."""
+    from firmware_sim.physics.track import DiscreteTrack
+
+    base = load_track(preset)
+    true = hm.scaled_track(base, pad, foundation)
+    track = DiscreteTrack.from_track_model(true)
+    where = ["midspan", "support"] if base.sleeper_spacing_m else ["midspan"]
+    ests = [inertance_h1(hm.simulate_hammer_test(track, position=p, seed=1 + i))
+            for i, p in enumerate(where)]
+    return base, true, ests
+
+
+@pytest.mark.parametrize(("preset", "pad", "foundation"), [
+    ("seed-ballasted", 1.3, 0.7),
+    ("seed-ballasted", 0.5, 0.5),
+    ("seed-ballasted", 1.0, 2.0),
+    ("nikex", 1.3, 0.7),
+    ("nikex", 2.0, 1.0),
+    ("embedded-rail", 1.3, 0.7),
+    ("embedded-rail", 1.0, 0.5),
+])
+def test_fit_recovers_the_independent_tracks_pad_and_foundation(preset, pad, foundation):
+    """Simulated by the discretely supported (Bloch-mode) rail of firmware_sim, fitted with
+    the continuous double beam on the unscaled preset: every parameter the data identify
+    within 5 %."""
+    from corrmeas.dynamics.trackfit import fit_double_beam
+
+    base, true, ests = _tests(preset, pad, foundation)
+    fit = fit_double_beam(ests, base)
+    assert set(fit.fitted) >= {"k1", "c1", "k2"}
+    for name in fit.fitted:
+        assert fit.value(name) == pytest.approx(getattr(true.double, name), rel=0.05), name
+    assert fit.residual < 0.03
+
+
+def test_what_the_data_do_not_identify_is_said_and_kept_at_the_base():
+    """Embedded rail with a foundation twice the preset's: the channel's resonance leaves
+    the band, so neither k2 nor c2 is identified; they stay at the base, k1 is still right."""
+    from corrmeas.dynamics.trackfit import fit_double_beam
+
+    base, true, ests = _tests("embedded-rail", 1.0, 2.0)
+    fit = fit_double_beam(ests, base)
+    assert set(fit.not_identified) == {"k2", "c2"}
+    assert fit.beam.k2 == base.double.k2
+    assert fit.value("k1") == pytest.approx(true.double.k1, rel=0.05)
+
+
+def test_one_test_on_sleepers_is_refused_with_the_remedy():
+    """A single mid-span hit on ballasted track: the continuous beam misses it by 8 %
+    (the discrete support) — refused, naming what to add."""
+    from corrmeas.dynamics.trackfit import fit_double_beam
+
+    base, _, ests = _tests("seed-ballasted", 1.3, 0.7)
+    with pytest.raises(FitError, match="mid-span and one above a sleeper"):
+        fit_double_beam(ests[0], base)
+
+
+def test_hammer_csv_to_track_toml_to_configuration(tmp_path):
+    """firmware-sim hammer → corrmeas hammer --model double-beam --track-out → a track
+    model that `corrmeas transfer --track` and a run configuration's [track] accept; the
+    SDOF fit of the same ballasted test is refused with one line (exit 3)."""
+    import tomllib
+
+    from corrmeas.config import load_config
+
+    for pos, seed in (("midspan", "1"), ("support", "2")):
+        r = subprocess.run([sys.executable, "-m", "firmware_sim.cli", "hammer", "--track",
+                            "seed-ballasted", "--pad-scale", "1.3", "--foundation-scale", "0.7",
+                            "--position", pos, "--seed", seed, "--out",
+                            str(tmp_path / f"{pos}.csv")], capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 0, r.stderr
+    out = tmp_path / "fitted.toml"
+    r = _run("hammer", str(tmp_path / "midspan.csv"), str(tmp_path / "support.csv"),
+             "--model", "double-beam", "--base", "seed-ballasted", "--track-out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "pad stiffness" in r.stdout
+    fitted = load_track(out)
+    assert fitted.double.k1 == pytest.approx(1.3 * 2.5e8, rel=0.05)
+    assert fitted.double.k2 == pytest.approx(0.7 * 4.0e7, rel=0.05)
+    assert "midspan.csv (sha256 " in fitted.source
+    assert _run("transfer", "--track", str(out), "--points", "5").returncode == 0
+    example = (REPO / "examples" / "vehicle-tram.toml").read_text()
+    assert tomllib.loads(example)["track"]["model"] == "seed-ballasted"
+    cfg_text = example.replace('model = "seed-ballasted"', 'model = "fitted.toml"', 1)
+    (tmp_path / "vehicle.toml").write_text(cfg_text)
+    cfg = load_config(tmp_path / "vehicle.toml")
+    assert cfg.track.default.double == fitted.double
+    r = _run("hammer", str(tmp_path / "midspan.csv"))
+    assert r.returncode == 3
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "single degree of freedom does not describe" in r.stderr

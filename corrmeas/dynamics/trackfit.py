@@ -238,8 +238,10 @@ def fit_double_beam(
                        f"(uncertainties {', '.join(f'{r:.0%}' for r in weak.values())})")
     residual = _residual(beam, parts)
     if residual > MAX_RESIDUAL:
+        hint = ("; on sleepers, give a test at mid-span and one above a sleeper"
+                if base.sleeper_spacing_m is not None and len(parts) == 1 else "")
         raise FitError(f"fit residual {residual:.0%} exceeds {MAX_RESIDUAL:.0%}: the double "
-                       f"beam does not describe the inertance in {where}")
+                       f"beam does not describe the inertance in {where}{hint}")
     return DoubleBeamFit(beam, base, names, not_identified, rel, residual,
                          (float(f.min()), float(f.max())), int(f.size))
 
