@@ -347,13 +347,15 @@ def format_double_beam_fit(fit: DoubleBeamFit) -> str:
     return "\n".join(lines)
 
 
-def track_toml(fit: DoubleBeamFit, *, name: str, provenance: str) -> str:
+def track_toml(fit: DoubleBeamFit, *, name: str, provenance: str,
+               how: str | None = None) -> str:
     """A complete track TOML in the presets' schema (``[track] model`` and
     ``[[track.section]] model`` accept it as it is) for the fitted beam.
 
     The single beam (used only where a configuration asks for it) is the base's with its
     stiffness and damping scaled as the foundation's were; ``provenance`` (source file,
-    hash, date, band, residual) goes into ``source`` and the header comment.
+    hash, date, band, residual) goes into ``source`` and the header comment; ``how`` says
+    how the parameters were found (default: the hammer fit's band and residual).
     """
     b, base = fit.beam, fit.base
     sb = base.single
@@ -362,10 +364,11 @@ def track_toml(fit: DoubleBeamFit, *, name: str, provenance: str) -> str:
     def q(text: str) -> str:
         return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
+    how = how or (f"fitted to a hammer test by corrmeas (double beam, {fit.n_points} "
+                  f"frequencies {fit.band_hz[0]:.0f}–{fit.band_hz[1]:.0f} Hz, residual "
+                  f"{fit.residual:.2%})")
     lines = [
-        f"# Track model fitted to a hammer test by corrmeas (double beam, {fit.n_points} "
-        f"frequencies {fit.band_hz[0]:.0f}–{fit.band_hz[1]:.0f} Hz, residual "
-        f"{fit.residual:.2%}).",
+        f"# Track model {how}.",
         f"# {provenance}",
         "# Fitted (relative standard uncertainty): " + (", ".join(
             f"{n} ± {fit.uncertainty_rel[n]:.1%}" for n in fit.fitted) or "none"),
@@ -375,7 +378,7 @@ def track_toml(fit: DoubleBeamFit, *, name: str, provenance: str) -> str:
             f"{n} (± {r:.0%})" for n, r in fit.not_identified.items()))
     lines += [
         f"name = {q(name)}",
-        f"description = {q(f'{base.description}; pad and foundation fitted to a hammer test')}",
+        f"description = {q(base.description + '; pad and foundation ' + how.split(' (')[0])}",
         f"source = {q(provenance)}",
     ]
     if base.sleeper_spacing_m is not None:
