@@ -51,7 +51,7 @@ Discretely supported rail: between sleepers the rail has its pinned–pinned res
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -217,25 +217,15 @@ def fit_double_beam(
         raise ConfigError("fit_double_beam needs at least one inertance estimate")
     f, h, coh, shift_a = (np.concatenate(x) for x in zip(*parts, strict=True))
     w = np.sqrt(coh)
-    not_identified: dict[str, float] = {}
-    beam, rel = _least_squares(base.double, names, f, h, w, shift_a)
-    weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
-    while weak and len(weak) < len(rel):  # fix the worst-determined one, fit the rest again
-        worst = max(weak, key=lambda n: weak[n])
-        # a layer whose stiffness the data do not identify has no identified damping
-        drop = {worst} | ({_PARTNER[worst]} if worst in _PARTNER else set())
-        for n in drop & set(names):
-            not_identified[n] = rel[n]
-        names = tuple(n for n in names if n not in drop)
-        if not names:
-            break
-        beam, rel = _least_squares(
-            replace(beam, **{n: getattr(base.double, n) for n in drop}), names, f, h, w,
-            shift_a)
-        weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
-    if weak or not names:
-        raise FitError(f"the data in {where} identify none of {', '.join(weak)} "
-                       f"(uncertainties {', '.join(f'{r:.0%}' for r in weak.values())})")
+    log_h = np.log(h)
+
+    def residuals(beam: DoubleBeam) -> NDArray[np.float64]:
+        d = np.log(double_beam_inertance(beam, f, shift_a)) - log_h
+        d.imag = (d.imag + np.pi) % (2.0 * np.pi) - np.pi  # phase difference within ±π
+        return np.concatenate((w * d.real, w * d.imag))
+
+    beam, names, rel, not_identified = fit_identified(
+        base.double, names, residuals, nothing=f"the data in {where} identify no parameter")
     residual = _residual(beam, parts)
     if residual > MAX_RESIDUAL:
         hint = ("; on sleepers, give a test at mid-span and one above a sleeper"
@@ -275,27 +265,30 @@ def _residual(beam: DoubleBeam, parts: list[_Part]) -> float:
     return math.sqrt(num / den)
 
 
-def _least_squares(start: DoubleBeam, names: tuple[str, ...], f: NDArray[np.float64],
-                   h: NDArray[np.complex128], w: NDArray[np.float64],
-                   shift: NDArray[np.float64]) -> tuple[DoubleBeam, dict[str, float]]:
-    """Least squares over the logs of ``names`` from several starts; the best beam, the
-    relative uncertainties."""
-    log_h = np.log(h)
+Residuals = Callable[[DoubleBeam], NDArray[np.float64]]
+"""A fit's residual vector for a candidate beam."""
+
+
+def least_squares_beam(start: DoubleBeam, names: tuple[str, ...], residuals: Residuals, *,
+                       span: float | None = None, max_nfev: int = 2000
+                       ) -> tuple[DoubleBeam, dict[str, float]]:
+    """Least squares over the logs of ``names`` (within ``span`` of the start, default a
+    factor 100) from several starts (:func:`_starts`); the best beam and the relative
+    standard uncertainties ``sqrt(diag(s²·(JᵀJ)⁻¹))`` of its parameters."""
+    span = _SPAN if span is None else span
 
     def beam_of(theta: NDArray[np.float64]) -> DoubleBeam:
         return replace(start, **{n: float(math.exp(t)) for n, t in zip(names, theta, strict=True)})
 
-    def residuals(theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        d = np.log(double_beam_inertance(beam_of(theta), f, shift)) - log_h
-        d.imag = (d.imag + np.pi) % (2.0 * np.pi) - np.pi  # phase difference within ±π
-        return np.concatenate((w * d.real, w * d.imag))
+    def fun(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        return residuals(beam_of(theta))
 
     theta0 = np.log([getattr(start, n) for n in names])
     best: optimize.OptimizeResult | None = None
     for scale in _starts(names):
         try:
-            r = optimize.least_squares(residuals, theta0 + np.log(scale), method="trf",
-                                       bounds=(theta0 - _SPAN, theta0 + _SPAN), max_nfev=2000)
+            r = optimize.least_squares(fun, theta0 + np.log(scale), method="trf",
+                                       bounds=(theta0 - span, theta0 + span), max_nfev=max_nfev)
         except (ValueError, FloatingPointError):  # pragma: no cover - a start that diverged
             continue
         if np.all(np.isfinite(r.x)) and (best is None or r.cost < best.cost):
@@ -310,6 +303,32 @@ def _least_squares(start: DoubleBeam, names: tuple[str, ...], f: NDArray[np.floa
     except np.linalg.LinAlgError:
         rel = dict.fromkeys(names, math.inf)
     return beam_of(best.x), rel
+
+
+def fit_identified(base: DoubleBeam, names: tuple[str, ...], residuals: Residuals, *,
+                   nothing: str, span: float | None = None, max_nfev: int = 2000
+                   ) -> tuple[DoubleBeam, tuple[str, ...], dict[str, float], dict[str, float]]:
+    """:func:`least_squares_beam`, then while a parameter's uncertainty exceeds
+    :data:`IDENTIFIABLE_REL`: the worst one is not identified — kept at ``base``, with its
+    layer's damping when it is a stiffness — and the rest is fitted again. Returns the
+    beam, the identified names, their uncertainties and the not identified ones (with the
+    uncertainty they had); raises FitError(``nothing`` + the uncertainties) if none is."""
+    not_identified: dict[str, float] = {}
+    beam, rel = least_squares_beam(base, names, residuals, span=span, max_nfev=max_nfev)
+    weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
+    while weak:
+        worst = max(weak, key=lambda n: weak[n])
+        drop = {worst} | ({_PARTNER[worst]} if worst in _PARTNER else set())
+        for n in drop & set(names):
+            not_identified[n] = rel[n]
+        names = tuple(n for n in names if n not in drop)
+        if not names:
+            raise FitError(nothing + " (uncertainties " + ", ".join(
+                f"{n} {r:.0%}" for n, r in not_identified.items()) + ")")
+        beam, rel = least_squares_beam(replace(beam, **{n: getattr(base, n) for n in drop}),
+                                       names, residuals, span=span, max_nfev=max_nfev)
+        weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
+    return beam, names, rel, not_identified
 
 
 _SPAN = math.log(100.0)  # the fit stays within 1/100 … 100 × the base values

@@ -55,13 +55,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.spectrum import welch
 from corrmeas.dynamics.beam import DoubleBeam
 from corrmeas.dynamics.presets import TrackModel
-from corrmeas.dynamics.trackfit import DEFAULT_FIT, FITTABLE, IDENTIFIABLE_REL
+from corrmeas.dynamics.trackfit import DEFAULT_FIT, FITTABLE, fit_identified
 from corrmeas.dynamics.transfer import axlebox_transfer
 from corrmeas.errors import ConfigError, FitError
 
@@ -73,7 +72,6 @@ F_BAND_HZ = (40.0, 1500.0)
 K_BAND_PER_M = (1.0 / 1.0, 1.0 / 0.01)
 SEGMENT_M = 4.0
 BINS_PER_OCTAVE = 12
-_PARTNER = {"k1": "c1", "k2": "c2"}
 
 
 @dataclass(frozen=True)
@@ -259,57 +257,12 @@ def identify_track(runs: Sequence[RunSpectrum], base: TrackModel, unsprung_mass_
                             - (np.log(runs[j].psd_m3[s]) + corr[j][s]) for i, j, s in pairs])
         return float(np.sqrt(np.mean(d**2)) * 10.0 / math.log(10.0))
 
-    not_identified: dict[str, float] = {}
-    beam, rel = _fit(base.double, names, residuals)
-    weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
-    while weak:
-        worst = max(weak, key=lambda n: weak[n])
-        drop = {worst} | ({_PARTNER[worst]} if worst in _PARTNER else set())
-        for n in drop & set(names):
-            not_identified[n] = rel[n]
-        names = tuple(n for n in names if n not in drop)
-        if not names:
-            raise FitError("the runs identify none of the track parameters (uncertainties "
-                           + ", ".join(f"{n} {r:.0%}" for n, r in not_identified.items())
-                           + "); speeds further apart or a longer stretch may")
-        beam, rel = _fit(replace(beam, **{n: getattr(base.double, n) for n in drop}), names,
-                         residuals)
-        weak = {n: r for n, r in rel.items() if not r <= IDENTIFIABLE_REL}
+    beam, names, rel, not_identified = fit_identified(
+        base.double, names, residuals, span=math.log(20.0), max_nfev=400,
+        nothing="the runs identify none of the track parameters; speeds further apart or a "
+        "longer stretch may")
     return Identification(beam, base, names, not_identified, rel, list(runs),
                           rms_db(base.double), rms_db(beam), n_bins)
-
-
-def _fit(start: DoubleBeam, names: tuple[str, ...], residuals: object
-         ) -> tuple[DoubleBeam, dict[str, float]]:
-    """Least squares over the logs of ``names`` from several starts (the base, the
-    stiffnesses halved and doubled): the best beam and the relative uncertainties."""
-    from corrmeas.dynamics.trackfit import _starts
-
-    res_fn = residuals  # typed below
-
-    def beam_of(theta: NDArray[np.float64]) -> DoubleBeam:
-        return replace(start, **{n: float(math.exp(t)) for n, t in zip(names, theta, strict=True)})
-
-    def fun(theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        return res_fn(beam_of(theta))  # type: ignore[operator]
-
-    theta0 = np.log([getattr(start, n) for n in names])
-    span = math.log(20.0)
-    best = None
-    for scale in _starts(names):
-        r = optimize.least_squares(fun, theta0 + np.log(scale), method="trf",
-                                   bounds=(theta0 - span, theta0 + span), max_nfev=400)
-        if np.all(np.isfinite(r.x)) and (best is None or r.cost < best.cost):
-            best = r
-    if best is None:  # pragma: no cover - every start failed
-        raise FitError("the identification did not converge from any start")
-    s2 = 2.0 * float(best.cost) / max(best.fun.size - len(names), 1)
-    try:
-        cov = s2 * np.linalg.inv(best.jac.T @ best.jac)
-        rel = {n: float(math.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(names)}
-    except np.linalg.LinAlgError:
-        rel = dict.fromkeys(names, math.inf)
-    return beam_of(best.x), rel
 
 
 def identify_runs(paths: Sequence[str], vehicle: str | None, from_m: float | None,
