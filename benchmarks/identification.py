@@ -97,7 +97,7 @@ def main() -> int:
         true_track(folder, 1.3, 0.7)
         one("speeds 20 % apart", 1.3, 0.7, [40.0, 48.0], ratio=1.1)
         one("sensor noise x3", 1.3, 0.7, [40.0, 80.0], noise=0.15)
-        one("100 m of track", 1.3, 0.7, [40.0, 80.0], length=120.0)
+        one("120 m of track", 1.3, 0.7, [40.0, 80.0], length=140.0)
         if not args.quick:
             for speeds in ([30.0, 60.0], [60.0, 120.0]):
                 one("speeds", 1.3, 0.7, speeds)

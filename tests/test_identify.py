@@ -44,7 +44,7 @@ def test_runs_at_two_speeds_identify_pad_and_foundation_within_10_percent(runs):
 @pytest.mark.parametrize(("args", "said"), [
     (["one"], "1 run given"),
     (["same"], "speeds too close"),
-    (["short"], "need >= 100 m"),
+    (["short"], "m of usable geometry in the stretch; need >= 100 m"),
 ])
 def test_refusals_one_line_exit_3(runs, args, said):
     folder, (slow, fast), vehicle = runs

@@ -128,7 +128,7 @@ def run_spectrum(profile: Profile, label: str, from_m: float | None = None,
     h, ok = profile.height_m[sl], profile.usable[sl]
     length = float(ok.sum()) * profile.dx_m
     if length < MIN_LENGTH_M:
-        raise FitError(f"{label}: {length:.0f} m of usable geometry in the stretch; "
+        raise FitError(f"{label}: {length:.1f} m of usable geometry in the stretch; "
                        f"need >= {MIN_LENGTH_M:.0f} m")
     speed = profile.speed_ms[sl][ok] if profile.speed_ms is not None else np.zeros(0)
     speed = speed[np.isfinite(speed)]
