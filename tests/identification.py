@@ -17,30 +17,36 @@ from tests.accuracy import START, TEMPLATE
 BASE = "seed-ballasted"
 
 
-def true_track(folder: Path, pad: float, foundation: float, base: str = BASE) -> Path:
+def true_track(folder: Path, pad: float, foundation: float, base: str = BASE,
+               name: str = "truth-track") -> Path:
     """The simulated track (the base with pad and foundation scaled, damping with them),
-    as a track TOML in ``folder``."""
+    as a track TOML ``name``.toml in ``folder``."""
     b = load_track(base)
     true = scaled_track(b, pad, foundation)
     fit = DoubleBeamFit(true.double, b, (), {}, {}, 0.0, (0.0, 0.0), 0)
-    path = folder / "truth-track.toml"
+    path = folder / f"{name}.toml"
     path.write_text(track_toml(fit, name="truth", provenance=f"{base} pad x{pad} "
                                f"foundation x{foundation}", how="for the simulation"))
     return path
 
 
-def scenario(track: str, speed_kmh: float, length_m: float, seed: int, noise_ms2: float = 0.05
-             ) -> str:
-    """A straight run at constant speed over ISO 3095-level roughness."""
-    return (TEMPLATE.format(track=track, start=START, seed=seed, length=length_m,
+def scenario(track: str, speed_kmh: float, length_m: float, seed: int, noise_ms2: float = 0.05,
+             sections: str = "") -> str:
+    """A straight run at constant speed over ISO 3095-level roughness; ``sections``:
+    ``[[track.section]]`` tables added to its [track]."""
+    text = (TEMPLATE.format(track=track, start=START, seed=seed, length=length_m,
                             speed=speed_kmh, features="")
             .replace('spectrum = "smooth"', 'spectrum = "iso3095"')
             .replace("noise_rms_ms2 = 0.05", f"noise_rms_ms2 = {noise_ms2}"))
+    if sections:
+        text = text.replace("[run]\n", sections + "\n[run]\n", 1)
+    return text
 
 
-def vehicle_toml(folder: Path, base: str = BASE) -> Path:
-    """The measurement's configuration: the scenario's vehicle, DAQ and channel, the preset."""
-    text = scenario(base, 40.0, 100.0, 0)
+def vehicle_toml(folder: Path, base: str = BASE, sections: str = "") -> Path:
+    """The measurement's configuration: the scenario's vehicle, DAQ and channel, the preset
+    (and ``sections``)."""
+    text = scenario(base, 40.0, 100.0, 0, sections=sections)
     cut = text.index("[sim]")
     path = folder / "vehicle.toml"
     path.write_text(text[:cut])
@@ -48,13 +54,15 @@ def vehicle_toml(folder: Path, base: str = BASE) -> Path:
 
 
 def simulate_runs(folder: Path, pad: float, foundation: float, speeds_kmh: list[float],
-                  length_m: float = 200.0, seed: int = 3, noise_ms2: float = 0.05) -> list[Path]:
-    """Recorded runs (MCAP, by ``firmware-sim run``) at each speed over the scaled track."""
+                  length_m: float = 200.0, seed: int = 3, noise_ms2: float = 0.05,
+                  sections: str = "") -> list[Path]:
+    """Recorded runs (MCAP, by ``firmware-sim run``) at each speed over the scaled track
+    (and ``sections``, whose models the caller puts in ``folder``)."""
     true_track(folder, pad, foundation)
     runs = []
     for v in speeds_kmh:
         sc = folder / f"run-{v:g}.toml"
-        sc.write_text(scenario("truth-track.toml", v, length_m, seed, noise_ms2))
+        sc.write_text(scenario("truth-track.toml", v, length_m, seed, noise_ms2, sections))
         out = folder / f"run-{v:g}.mcap"
         r = subprocess.run([sys.executable, "-m", "firmware_sim.cli", "run", str(sc), "--mcap",
                             str(out), "--overwrite"], capture_output=True, text=True,

@@ -59,3 +59,27 @@ def test_refusals_one_line_exit_3(runs, args, said):
     assert r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1
     assert said in r.stderr
+
+
+def test_per_section_builds_a_register_from_runs(tmp_path):
+    """Ballasted track with a 140 m Nikex stretch in it, both with pad ×1.3 and foundation
+    ×0.7: --per-section identifies the Nikex section (and writes its [[track.section]]
+    entry with the identified model), k1 within 10 %."""
+    import tomllib
+
+    from tests.identification import true_track
+
+    true_track(tmp_path, 1.3, 0.7, base="nikex", name="truth-nikex")
+    lo, hi = START + 140.0, START + 280.0
+    sim = f'[[track.section]]\nstart_m = {lo}\nend_m = {hi}\nmodel = "truth-nikex.toml"\n'
+    meas = f'[[track.section]]\nstart_m = {lo}\nend_m = {hi}\nmodel = "nikex"\n'
+    slow, fast = simulate_runs(tmp_path, 1.3, 0.7, [40.0, 80.0], length_m=300.0, sections=sim)
+    vehicle = vehicle_toml(tmp_path, sections=meas)
+    out = tmp_path / "register.toml"
+    r = _identify(str(slow), str(fast), "--vehicle", str(vehicle), "--per-section",
+                  "--track-out", str(out))
+    assert r.returncode == 0, r.stderr + r.stdout
+    (entry,) = tomllib.loads(out.read_text())["track"]["section"]
+    assert (entry["start_m"], entry["end_m"]) == (lo, hi)
+    got = load_track(tmp_path / entry["model"]).double
+    assert got.k1 == pytest.approx(1.3 * load_track("nikex").double.k1, rel=0.10)

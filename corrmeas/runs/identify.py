@@ -265,39 +265,52 @@ def identify_track(runs: Sequence[RunSpectrum], base: TrackModel, unsprung_mass_
                           rms_db(base.double), rms_db(beam), n_bins)
 
 
+Replayed = list[tuple[str, int, Profile]]
+"""(run label, channel, its geometry) of every channel of every run."""
+
+
+def replay_runs(paths: Sequence[str], vehicle: str | None) -> tuple[Replayed, list[Any]]:
+    """Replay each run keeping its geometry: every channel's profile and each run's
+    configuration."""
+    from corrmeas.offline import replay
+
+    out: Replayed = []
+    configs = []
+    for path in paths:
+        result = replay(path, vehicle, keep_profiles=True)
+        configs.append(result.config)
+        out += [(Path(path).name, cp.channel or 0, cp.profile) for cp in result.profiles()]
+    return out, configs
+
+
+def identify_stretch(replayed: Replayed, configs: Sequence[Any], from_m: float | None,
+                     to_m: float | None, *, fit: Sequence[str] = DEFAULT_FIT,
+                     min_speed_ratio: float = MIN_SPEED_RATIO
+                     ) -> tuple[Identification, TrackModel]:
+    """Every channel's spectrum over the stretch and the track identified there; also the
+    configured track model. Refused (FitError) when the stretch crosses sections of
+    different track models or the runs were measured with different ones."""
+    models = {_stretch_model(c.track, from_m, to_m, "the stretch").name for c in configs}
+    if len(models) > 1:
+        raise FitError(f"the runs were measured with different track models over the "
+                       f"stretch ({', '.join(sorted(models))}); give one configuration")
+    base = _stretch_model(configs[0].track, from_m, to_m, "the stretch")
+    spectra = [run_spectrum(prof, f"{run} ch{ch}", from_m, to_m, group=ch)
+               for run, ch, prof in replayed]
+    by_run = [replace(s, label=s.label.rsplit(" ch", 1)[0]) for s in spectra]  # runs by file
+    v = configs[0].vehicle
+    return identify_track(by_run, base, v.unsprung_mass_kg, v.k_hertz, fit=fit,
+                          min_speed_ratio=min_speed_ratio), base
+
+
 def identify_runs(paths: Sequence[str], vehicle: str | None, from_m: float | None,
                   to_m: float | None, *, fit: Sequence[str] = DEFAULT_FIT,
                   min_speed_ratio: float = MIN_SPEED_RATIO
                   ) -> tuple[Identification, TrackModel]:
-    """Replay each run (keeping its geometry), take every channel's spectrum over the
-    stretch and identify the track there; also returns the configured track model.
-
-    Refused (FitError) when the stretch crosses sections of different track models or the
-    runs were measured with different ones."""
-    from corrmeas.offline import replay
-
-    spectra: list[RunSpectrum] = []
-    models: set[str] = set()
-    base: TrackModel | None = None
-    cfg = None
-    for path in paths:
-        result = replay(path, vehicle, keep_profiles=True)
-        cfg = result.config
-        model = _stretch_model(cfg.track, from_m, to_m, path)
-        models.add(model.name)
-        base = base or model
-        for cp in result.profiles():
-            spectra.append(run_spectrum(cp.profile, f"{Path(path).name} ch{cp.channel}",
-                                        from_m, to_m, group=cp.channel or 0))
-    if len(models) > 1:
-        raise FitError(f"the runs were measured with different track models over the "
-                       f"stretch ({', '.join(sorted(models))}); give one configuration")
-    assert base is not None
-    assert cfg is not None
-    by_run = [replace(s, label=s.label.rsplit(" ch", 1)[0]) for s in spectra]  # runs by file
-    ident = identify_track(by_run, base, cfg.vehicle.unsprung_mass_kg, cfg.vehicle.k_hertz,
-                           fit=fit, min_speed_ratio=min_speed_ratio)
-    return ident, base
+    """:func:`replay_runs` and :func:`identify_stretch`."""
+    replayed, configs = replay_runs(paths, vehicle)
+    return identify_stretch(replayed, configs, from_m, to_m, fit=fit,
+                            min_speed_ratio=min_speed_ratio)
 
 
 def _stretch_model(register: object, from_m: float | None, to_m: float | None,
@@ -349,12 +362,36 @@ def add_identify_parser(subparsers: Any) -> argparse.ArgumentParser:
                    default=MIN_SPEED_RATIO, metavar="R",
                    help=f"least fastest/slowest speed ratio ({MIN_SPEED_RATIO})")
     p.add_argument("--track-out", metavar="OUT.toml", help="write the identified track model")
+    p.add_argument("--per-section", action="store_true",
+                   help="identify each [[track.section]] of the configuration on its own: one "
+                   "track TOML each beside OUT.toml, and OUT.toml the [[track.section]] "
+                   "entries that use them")
     p.set_defaults(func=identify_main)
     return p
 
 
 def identify_main(args: argparse.Namespace) -> int:
     """Run ``corrmeas identify``."""
+    names = tuple(args.fit.split(",")) if args.fit else DEFAULT_FIT
+    if args.per_section and not args.track_out:
+        raise ConfigError("--per-section needs --track-out OUT.toml (where the "
+                          "[[track.section]] entries go)")
+    replayed, configs = replay_runs(args.runs, args.vehicle)
+    if args.per_section:
+        return _per_section(args, replayed, configs, names)
+    ident, base = identify_stretch(replayed, configs, args.from_m, args.to_m, fit=names,
+                                   min_speed_ratio=args.min_speed_ratio)
+    print(format_identification(ident))
+    if args.track_out:
+        out = Path(args.track_out)
+        _write_track(out, ident, base, args.runs, args.from_m, args.to_m)
+        print(f"track model written to {out}")
+    return 0
+
+
+def _write_track(out: Path, ident: Identification, base: TrackModel, runs: Sequence[str],
+                 from_m: float | None, to_m: float | None) -> None:
+    """The identified track as a track TOML with its provenance (checked by reading it)."""
     import datetime
     import hashlib
 
@@ -362,29 +399,55 @@ def identify_main(args: argparse.Namespace) -> int:
     from corrmeas.dynamics.presets import load_track
     from corrmeas.dynamics.trackfit import DoubleBeamFit, track_toml
 
-    names = tuple(args.fit.split(",")) if args.fit else DEFAULT_FIT
-    ident, base = identify_runs(args.runs, args.vehicle, args.from_m, args.to_m, fit=names,
-                                min_speed_ratio=args.min_speed_ratio)
-    print(format_identification(ident))
-    if args.track_out:
-        out = Path(args.track_out)
-        files = ", ".join(f"{Path(p).name} (sha256 "
-                          f"{hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]})"
-                          for p in args.runs)
-        when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-        stretch = (f"chainage {args.from_m if args.from_m is not None else '-'}–"
-                   f"{args.to_m if args.to_m is not None else '-'} m")
-        provenance = (f"runs {files}, {stretch}, identified {when} by corrmeas {__version__} "
-                      f"from base {base.name}; spectra disagree by "
-                      f"{ident.disagreement_before_db:.2f} dB with the base, "
-                      f"{ident.disagreement_after_db:.2f} dB with this model")
-        fit = DoubleBeamFit(ident.beam, base, ident.fitted, ident.not_identified,
-                            ident.uncertainty_rel, 0.0, (0.0, 0.0), ident.bins)
-        out.write_text(track_toml(fit, name=out.stem, provenance=provenance,
-                                  how="identified from measuring runs by corrmeas"),
-                       encoding="utf-8")
-        load_track(out)
-        print(f"track model written to {out}")
+    files = ", ".join(f"{Path(p).name} (sha256 "
+                      f"{hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]})" for p in runs)
+    when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    stretch = (f"chainage {from_m if from_m is not None else '-'}–"
+               f"{to_m if to_m is not None else '-'} m")
+    provenance = (f"runs {files}, {stretch}, identified {when} by corrmeas {__version__} "
+                  f"from base {base.name}; spectra disagree by "
+                  f"{ident.disagreement_before_db:.2f} dB with the base, "
+                  f"{ident.disagreement_after_db:.2f} dB with this model")
+    fit = DoubleBeamFit(ident.beam, base, ident.fitted, ident.not_identified,
+                        ident.uncertainty_rel, 0.0, (0.0, 0.0), ident.bins)
+    out.write_text(track_toml(fit, name=out.stem, provenance=provenance,
+                              how="identified from measuring runs by corrmeas"),
+                   encoding="utf-8")
+    load_track(out)
+
+
+def _per_section(args: argparse.Namespace, replayed: Replayed, configs: Sequence[Any],
+                 names: tuple[str, ...]) -> int:
+    """Each section of the register identified on its own; the entries written to OUT."""
+    out = Path(args.track_out)
+    sections = configs[0].track.sections
+    if not sections:
+        raise ConfigError("--per-section: the configuration has no [[track.section]]")
+    entries = ["# [[track.section]] entries identified from runs by corrmeas: copy them "
+               "into the configuration's [track] (the models sit beside this file)"]
+    done = 0
+    for i, sec in enumerate(sections, 1):
+        where = f"section {i} ({sec.start_m:g}–{sec.end_m:g} m, {sec.model.name})"
+        try:
+            ident, base = identify_stretch(replayed, configs, sec.start_m, sec.end_m,
+                                           fit=names, min_speed_ratio=args.min_speed_ratio)
+        except FitError as err:
+            print(f"{where}: not identified: {err}")
+            entries += ["", "[[track.section]]", f"start_m = {sec.start_m!r}",
+                        f"end_m = {sec.end_m!r}", f'model = "{sec.model_name}"  '
+                        "# not identified: kept"]
+            continue
+        path = out.with_name(f"{out.stem}-{i}-{base.name}.toml")
+        _write_track(path, ident, base, args.runs, sec.start_m, sec.end_m)
+        print(f"{where}:\n" + format_identification(ident) + f"\n  written to {path}")
+        entries += ["", "[[track.section]]", f"start_m = {sec.start_m!r}",
+                    f"end_m = {sec.end_m!r}", f'model = "{path.name}"']
+        done += 1
+    out.write_text("\n".join(entries) + "\n", encoding="utf-8")
+    if not done:
+        raise FitError(f"no section of the register was identified (see above); {out} keeps "
+                       "the configured models")
+    print(f"[[track.section]] entries written to {out}")
     return 0
 
 
