@@ -39,6 +39,15 @@ def test_runs_at_two_speeds_identify_pad_and_foundation_within_10_percent(runs):
     before, after = (float(w) for w in line.split() if w.replace(".", "").isdigit())
     assert before > 1.5  # the preset's spectra disagree between the speeds ...
     assert after < 0.5   # ... the identified track's agree
+    # the identified model measures: a run replayed with it
+    import corrmeas
+
+    (folder / "with-identified.toml").write_text(
+        vehicle.read_text().replace('model = "seed-ballasted"', 'model = "identified.toml"', 1))
+    result = corrmeas.replay(slow, folder / "with-identified.toml")
+    assert result.config.track.default.double == got
+    assert result.damage is None
+    assert result.summary.distance_m > 150.0
 
 
 @pytest.mark.parametrize(("args", "said"), [

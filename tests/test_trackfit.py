@@ -214,6 +214,17 @@ def test_hammer_csv_to_track_toml_to_configuration(tmp_path):
     (tmp_path / "vehicle.toml").write_text(cfg_text)
     cfg = load_config(tmp_path / "vehicle.toml")
     assert cfg.track.default.double == fitted.double
+    # and a recorded run replayed with it (the ballasted stretches of logs/tram-urban)
+    import corrmeas
+    from corrmeas.sources.files import open_recording
+
+    run_cfg = open_recording(REPO / "logs" / "tram-urban.mcap").config_toml
+    (tmp_path / "tram.toml").write_text(
+        run_cfg.replace('model = "seed-ballasted"', 'model = "fitted.toml"', 1))
+    result = corrmeas.replay(REPO / "logs" / "tram-urban.mcap", tmp_path / "tram.toml")
+    assert result.config.track.default.double == fitted.double
+    assert result.damage is None
+    assert result.summary.distance_m > 100.0
     r = _run("hammer", str(tmp_path / "midspan.csv"))
     assert r.returncode == 3
     assert len(r.stderr.strip().splitlines()) == 1
