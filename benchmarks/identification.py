@@ -33,15 +33,17 @@ NAMES = ("k1", "c1", "k2", "c2")
 
 
 def one(label: str, pad: float, fdn: float, speeds: list[float], length: float = 200.0,
-        noise: float = 0.05, ratio: float = 1.3, out: Path | None = None) -> None:
+        noise: float = 0.05, ratio: float = 1.3, out: Path | None = None,
+        track: str = "seed-ballasted") -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
-        runs = simulate_runs(folder, pad, fdn, speeds, length_m=length, noise_ms2=noise)
-        base = load_track("seed-ballasted").double
+        runs = simulate_runs(folder, pad, fdn, speeds, length_m=length, noise_ms2=noise,
+                             base=track)
+        base = load_track(track).double
         head = f"{label:<34} pad {pad:<4} fdn {fdn:<4} {'/'.join(f'{v:g}' for v in speeds):>7}"
         try:
-            ident, _ = identify_runs([str(r) for r in runs], str(vehicle_toml(folder)),
+            ident, _ = identify_runs([str(r) for r in runs], str(vehicle_toml(folder, track)),
                                      START + 20.0, START + length, min_speed_ratio=ratio)
         except FitError as err:
             print(f"{head}  refused: {err}")
@@ -90,7 +92,15 @@ def ptp_table(folder: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--urban-only", action="store_true",
+                    help="only the Nikex and embedded-rail cases")
     args = ap.parse_args()
+    urban = [(t, p, f) for t in ("nikex", "embedded-rail")
+             for p, f in ((1.3, 0.7), (0.5, 2.0), (2.0, 0.5))]
+    if args.urban_only:
+        for t, p, f in urban:
+            one(f"{t} 40/80", p, f, [40.0, 80.0], track=t)
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         one("headline", 1.3, 0.7, [40.0, 80.0], out=folder / "identified.toml")
@@ -104,6 +114,8 @@ def main() -> int:
             for pad in (0.5, 1.0, 2.0):
                 for fdn in (0.5, 1.0, 2.0):
                     one("matrix 40/80", pad, fdn, [40.0, 80.0])
+            for t, p, f in urban:
+                one(f"{t} 40/80", p, f, [40.0, 80.0], track=t)
         ptp_table(folder)
     return 0
 

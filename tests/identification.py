@@ -55,10 +55,10 @@ def vehicle_toml(folder: Path, base: str = BASE, sections: str = "") -> Path:
 
 def simulate_runs(folder: Path, pad: float, foundation: float, speeds_kmh: list[float],
                   length_m: float = 200.0, seed: int = 3, noise_ms2: float = 0.05,
-                  sections: str = "") -> list[Path]:
-    """Recorded runs (MCAP, by ``firmware-sim run``) at each speed over the scaled track
-    (and ``sections``, whose models the caller puts in ``folder``)."""
-    true_track(folder, pad, foundation)
+                  sections: str = "", base: str = BASE) -> list[Path]:
+    """Recorded runs (MCAP, by ``firmware-sim run``) at each speed over the scaled ``base``
+    track (and ``sections``, whose models the caller puts in ``folder``)."""
+    true_track(folder, pad, foundation, base)
     runs = []
     for v in speeds_kmh:
         sc = folder / f"run-{v:g}.toml"
