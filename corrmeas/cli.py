@@ -26,6 +26,7 @@ from corrmeas.errors import (
     FitError,
     run_command,
 )
+from corrmeas.outputs import check_output
 
 if TYPE_CHECKING:
     from corrmeas.sinks.rerun_sink import RerunTarget
@@ -74,6 +75,9 @@ def _cmd_hammer(args: argparse.Namespace) -> int:
 
     paths = [Path(p) for p in args.file]
     path = paths[0]
+    for where, what in ((args.track_out, "--track-out"), (args.plot, "--plot")):
+        if where:
+            check_output(where, what)
     tests = [hammer.load_hammer_test(p) for p in paths]
     if args.model == "sdof":
         if args.track_out or args.base or args.fit:
@@ -258,6 +262,11 @@ def _cmd_live(args: argparse.Namespace) -> int:
     if cfg is None and args.command == "live":
         raise ConfigError("live ingest needs the vehicle/run configuration: --vehicle FILE.toml")
     out = getattr(args, "out", None) or args.record
+    for where, what in ((out, "recording"), (getattr(args, "report", None), "--report"),
+                        (getattr(args, "profile", None), "--profile"),
+                        (getattr(args, "rrd", None), "--rrd")):
+        if where:
+            check_output(where, what)
     recorder = RunWriter(out, config_toml=cfg.text if cfg else "", overwrite=True) \
         if out else None
     bus = _open_bus(args)

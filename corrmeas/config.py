@@ -175,6 +175,38 @@ def _num(where: str, key: str, v: Any, *, lo: float = 0.0, strict: bool = True) 
     return x
 
 
+#: Physical ranges of the configuration's quantities, stated once: (low, high, unit, what
+#: it is, the unit slips to suggest as (factor to the unit, the slip's name)). A value
+#: outside is refused; where the value × a factor lands inside, the slip is named.
+PLAUSIBLE: dict[tuple[str, str], tuple[float, float, str, str, tuple[tuple[float, str], ...]]] = {
+    ("vehicle", "unsprung_mass_kg"): (50.0, 3000.0, "kg", "the unsprung mass per wheel",
+                                      ((1000.0, "tonnes"),)),
+    ("vehicle", "wheel_diameter_m"): (0.3, 1.3, "m", "the measuring wheel's diameter",
+                                      ((1e-3, "millimetres"), (1e-2, "centimetres"),
+                                       (0.0254, "inches"))),
+    ("vehicle", "static_wheel_load_n"): (5e3, 2.5e5, "N", "the static load per wheel",
+                                         ((1e3, "kilonewtons"), (STANDARD_GRAVITY, "kilograms"),
+                                          (1e3 * STANDARD_GRAVITY, "tonnes"))),
+    ("vehicle", "axle_spacing_m"): (0.0, 30.0, "m", "the spacing of the measuring axles",
+                                    ((1e-3, "millimetres"),)),
+    ("vehicle", "tacho_pulses_per_rev"): (1.0, 100_000.0, "pulses", "the tacho's pulses per "
+                                          "wheel revolution", ()),
+    ("daq", "sample_rate_hz"): (1000.0, 200_000.0, "Hz", "the accelerometers' sample rate",
+                                ((1e3, "kilohertz"),)),
+}
+
+
+def _plausible(where: str, key: str, v: float) -> float:
+    """``v`` if it lies in :data:`PLAUSIBLE`'s range for ``where.key``; else a ConfigError
+    naming the key, value, range and the likely unit slip."""
+    lo, hi, unit, what, slips = PLAUSIBLE[(where, key)]
+    if lo <= v <= hi:
+        return v
+    hint = next((f" — is that in {name} ({v * k:g} {unit})?" for k, name in slips
+                 if lo <= v * k <= hi), "")
+    raise ConfigError(f"{where}.{key} = {v:g} is outside {lo:g}–{hi:g} {unit} ({what}){hint}")
+
+
 def _int(where: str, key: str, v: Any, *, lo: int = 0) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise ConfigError(f"{where}.{key} must be an integer, got {type(v).__name__}")
@@ -210,14 +242,18 @@ def _vehicle(t: dict[str, Any]) -> Vehicle:
     )
     return Vehicle(
         name=_str(w, "name", t.get("name", "vehicle")),
-        wheel_diameter_m=_num(w, "wheel_diameter_m", t["wheel_diameter_m"]),
-        tacho_pulses_per_rev=_int(w, "tacho_pulses_per_rev", t["tacho_pulses_per_rev"], lo=1),
-        unsprung_mass_kg=_num(w, "unsprung_mass_kg", t["unsprung_mass_kg"]),
-        static_wheel_load_n=_num(
+        wheel_diameter_m=_plausible(w, "wheel_diameter_m",
+                                    _num(w, "wheel_diameter_m", t["wheel_diameter_m"])),
+        tacho_pulses_per_rev=int(_plausible(w, "tacho_pulses_per_rev", _int(
+            w, "tacho_pulses_per_rev", t["tacho_pulses_per_rev"], lo=1))),
+        unsprung_mass_kg=_plausible(w, "unsprung_mass_kg",
+                                    _num(w, "unsprung_mass_kg", t["unsprung_mass_kg"])),
+        static_wheel_load_n=_plausible(w, "static_wheel_load_n", _num(
             w, "static_wheel_load_n", t.get("static_wheel_load_n", 7500.0 * STANDARD_GRAVITY)
-        ),
+        )),
         wheel_state=_str(w, "wheel_state", t.get("wheel_state", "new"), ("new", "worn")),  # type: ignore[arg-type]
-        axle_spacing_m=_num(w, "axle_spacing_m", t.get("axle_spacing_m", 0.0), strict=False),
+        axle_spacing_m=_plausible(w, "axle_spacing_m", _num(
+            w, "axle_spacing_m", t.get("axle_spacing_m", 0.0), strict=False)),
     )
 
 
@@ -307,7 +343,8 @@ def config_from_dict(data: dict[str, Any], base: Path | None = None, text: str =
                           "than one axle (it places each axle at its own chainage)")
     return RunConfig(
         vehicle=vehicle,
-        daq=Daq(sample_rate_hz=_num("daq", "sample_rate_hz", daq["sample_rate_hz"])),
+        daq=Daq(sample_rate_hz=_plausible("daq", "sample_rate_hz",
+                                          _num("daq", "sample_rate_hz", daq["sample_rate_hz"]))),
         channels=channels,
         track=_track(_table(data, "track"), base),
         run=_run(run),

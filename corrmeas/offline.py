@@ -29,6 +29,7 @@ from corrmeas import allocator
 from corrmeas.analysis import Finding
 from corrmeas.config import RunConfig, load_config, parse_config
 from corrmeas.errors import ConfigError, DamagedLogError
+from corrmeas.outputs import check_output
 from corrmeas.protocol.dbc import DBC_SHA256
 from corrmeas.report_format import Summary
 from corrmeas.reporting.inputs import ChannelProfile
@@ -166,6 +167,10 @@ def replay(
     -------
     ReplayResult
     """
+    for where, what in ((report, "report"), (profile, "profile"),
+                        (rerun.rrd if rerun is not None else None, "Rerun recording")):
+        if where is not None:  # before any work: never fail at the end of a long run
+            check_output(where, what)
     rec = run if isinstance(run, Recording) else open_recording(run)
     cfg = configuration(rec, vehicle)
     outputs = Outputs(rerun=rerun, report=Path(report) if report is not None else None,

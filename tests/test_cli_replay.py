@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from tests import framegen
 from tests.test_pipeline import CFG_TEXT
 
 CFG = parse_config(CFG_TEXT)
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -94,3 +96,21 @@ def test_truncated_run_processes_prefix_and_exits_1(run_file, tmp_path):
     report = json.loads((tmp_path / "cut.report.json").read_text())
     assert 0 < report["summary"]["frames"]["in"] < fr.size
     assert report["summary"]["damage"]
+
+
+@pytest.mark.parametrize(("option", "what"), [
+    ("--rrd", "Rerun recording"), ("--report", "report"), ("--profile", "profile"),
+])
+def test_unwritable_output_refused_before_any_processing(tmp_path, option, what):
+    """An output in a folder that does not exist: one line, exit 2, before the run is read
+    (no report of the run is written; never a traceback at the end of the work)."""
+    bad = tmp_path / "nodir" / "out.x"
+    r = subprocess.run([sys.executable, "-m", "corrmeas.cli", "replay",
+                        str(REPO / "logs" / "tram-urban.mcap"), option, str(bad),
+                        "--no-progress"], capture_output=True, text=True, timeout=120,
+                       cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stdout == ""
+    assert r.stderr.strip() == (f"corrmeas: error: {what} {bad}: the folder {bad.parent} "
+                                "does not exist")
+    assert not list(tmp_path.glob("*.report.json"))

@@ -94,3 +94,48 @@ def test_track_file_cannot_escape_config_folder(tmp_path):
     p.write_text(BASE.replace('"seed-ballasted"', '"../outside.toml"'))
     with pytest.raises(ConfigError, match="outside"):
         load_config(p)
+
+
+@pytest.mark.parametrize(("old", "new", "said"), [
+    ("unsprung_mass_kg = 420.0", "unsprung_mass_kg = 0.42",
+     "vehicle.unsprung_mass_kg = 0.42 is outside 50–3000 kg (the unsprung mass per wheel) "
+     "— is that in tonnes (420 kg)?"),
+    ("wheel_diameter_m = 0.66", "wheel_diameter_m = 660",
+     "vehicle.wheel_diameter_m = 660 is outside 0.3–1.3 m (the measuring wheel's diameter) "
+     "— is that in millimetres (0.66 m)?"),
+    ("unsprung_mass_kg = 420.0", "unsprung_mass_kg = 420.0\nstatic_wheel_load_n = 45",
+     "vehicle.static_wheel_load_n = 45 is outside 5000–250000 N (the static load per wheel) "
+     "— is that in kilonewtons (45000 N)?"),
+    ("unsprung_mass_kg = 420.0", "unsprung_mass_kg = 420.0\nstatic_wheel_load_n = 4587",
+     "— is that in kilograms (44983.1 N)?"),
+    ("sample_rate_hz = 25600", "sample_rate_hz = 25.6",
+     "daq.sample_rate_hz = 25.6 is outside 1000–200000 Hz (the accelerometers' sample rate) "
+     "— is that in kilohertz (25600 Hz)?"),
+    ("tacho_pulses_per_rev = 2048", "tacho_pulses_per_rev = 2048000",
+     "vehicle.tacho_pulses_per_rev = 2.048e+06 is outside 1–100000 pulses"),
+    ("unsprung_mass_kg = 420.0", "unsprung_mass_kg = 420.0\naxle_spacing_m = 1800",
+     "— is that in millimetres (1.8 m)?"),
+])
+def test_implausible_values_are_refused_naming_the_unit_slip(tmp_path, old, new, said):
+    """A plausible-looking wrong input (a mass in tonnes, a diameter in mm) is refused with
+    one line naming the file, key, value, range and the likely slip — never a confident
+    wrong answer."""
+    from corrmeas.config import PLAUSIBLE
+
+    p = tmp_path / "vehicle.toml"
+    p.write_text(BASE.replace(old, new, 1))
+    with pytest.raises(ConfigError) as err:
+        load_config(p)
+    msg = str(err.value)
+    assert msg.startswith(f"{p}: ")
+    assert said in msg
+    assert "\n" not in msg
+    assert ("vehicle", "unsprung_mass_kg") in PLAUSIBLE
+
+
+def test_plausible_edges_are_accepted():
+    text = (BASE.replace("unsprung_mass_kg = 420.0", "unsprung_mass_kg = 50.0")
+            .replace("wheel_diameter_m = 0.66", "wheel_diameter_m = 1.3"))
+    cfg = parse_config(text)
+    assert cfg.vehicle.unsprung_mass_kg == 50.0
+    assert cfg.vehicle.wheel_diameter_m == 1.3

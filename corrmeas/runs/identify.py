@@ -376,6 +376,10 @@ def identify_main(args: argparse.Namespace) -> int:
     if args.per_section and not args.track_out:
         raise ConfigError("--per-section needs --track-out OUT.toml (where the "
                           "[[track.section]] entries go)")
+    if args.track_out:
+        from corrmeas.outputs import check_output
+
+        check_output(args.track_out, "--track-out")
     replayed, configs = replay_runs(args.runs, args.vehicle)
     if args.per_section:
         return _per_section(args, replayed, configs, names)
