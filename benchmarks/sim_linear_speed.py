@@ -1,6 +1,6 @@
 """Speed of the simulator's linear tier: 4 channels at 25.6 kHz, the whole DAQ chain.
 
-Target (issue 3): at least 50× real time for 4 channels at 25.6 kHz — geometry
+Target: at least 50× real time for 4 channels at 25.6 kHz — geometry
 (features and roughness), the linear tier's streaming FIR, anti-alias filter, noise,
 ADC and the encoding of every CAN FD frame, on one process. The MCAP writing is
 timed separately (``--mcap``).

@@ -1,6 +1,6 @@
 """Speed of the simulator's physics tier: 4 wheels × 10 s at 25.6 kHz on one core.
 
-Target (issue 3): at least 10 s of 4-channel 25.6 kHz data per minute of one core,
+Target: at least 10 s of 4-channel 25.6 kHz data per minute of one core,
 i.e. 4 × 256 000 output samples in ≤ 60 s. Each wheel is simulated independently
 (one per channel), sequentially in this process.
 

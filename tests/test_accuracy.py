@@ -1,4 +1,4 @@
-"""Measurement accuracy against the simulator's independent physics tier (issue 4).
+"""Measurement accuracy against the simulator's independent physics tier.
 
 Cases: corrugation 30–300 mm at 30–120 km/h, 10–150 µm p-p; welds, joints and squats;
 smooth track; on ballasted track, and a subset on the urban track types (Nikex, embedded

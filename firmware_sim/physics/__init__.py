@@ -1,4 +1,4 @@
-"""Independent physics tier of the simulator (issue 3, "Physics tier 2").
+"""Independent physics tier of the simulator.
 
 A non-linear Hertz wheel (eq. 2.40) rolling over sampled rail geometry on a
 discretely supported track (Fig. 17c, section 3.4.5): the time-domain model the

@@ -57,7 +57,7 @@ parametric excitation, as for embedded or slab track.
 
 Assumptions: Euler rail (no shear or rotary inertia, so the pinned–pinned
 frequency is the Euler one, ≈ 1250 Hz for 0.6 m — measured tracks show
-800–1100 Hz, see FIELD-NOTES); linear viscous pads and ballast; one rail, no
+800–1100 Hz, Timoshenko's shear and rotary inertia); linear viscous pads and ballast; one rail, no
 cross-coupling to the other rail or to neighbouring wheels; sleepers move
 vertically only (no bending or rotation).
 """
