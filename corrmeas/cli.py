@@ -108,8 +108,8 @@ def _cmd_hammer(args: argparse.Namespace) -> int:
             _plot_hammer(args.plot, est, None, band or trackfit.default_band(base), path)
         raise
     if args.plot:
-        shift = 0.0 if est.exp_window_s is None else 1.0 / est.exp_window_s
-        _plot_hammer(args.plot, est, trackfit.double_beam_inertance(dfit.beam, est.freq_hz, shift),
+        _plot_hammer(args.plot, est,
+                     trackfit.double_beam_inertance(dfit.beam, est.freq_hz, est.shift),
                      dfit.band_hz, path)
     print(trackfit.format_double_beam_fit(dfit))
     if args.track_out:

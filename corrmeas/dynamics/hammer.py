@@ -396,6 +396,12 @@ class InertanceEstimate:
     exp_window_s: float | None
     n_hits: int
 
+    @property
+    def shift(self) -> float:
+        """The exponential window's decay rate 1/τ (0 without one): models of these
+        records are evaluated at s = i·ω + shift."""
+        return 0.0 if self.exp_window_s is None else 1.0 / self.exp_window_s
+
 
 def _pulse_onset(force: NDArray[np.float64]) -> tuple[int, int]:
     """Return (onset, end) sample indices of the hammer pulse in one hit."""
@@ -841,8 +847,7 @@ def fit_hammer_test(
 
 def sdof_inertance(fit: SdofFit, est: InertanceEstimate) -> NDArray[np.complex128]:
     """The fitted SDOF inertance on ``est``'s frequencies, in the plane of its window."""
-    shift = 0.0 if est.exp_window_s is None else 1.0 / est.exp_window_s
-    return _inertance(est.freq_hz, shift, fit.mass_kg, fit.damping_n_s_per_m,
+    return _inertance(est.freq_hz, est.shift, fit.mass_kg, fit.damping_n_s_per_m,
                       fit.stiffness_n_per_m)
 
 

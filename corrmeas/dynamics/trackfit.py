@@ -75,8 +75,8 @@ DEFAULT_BAND_HZ = (20.0, 2000.0)
 PINNED_PINNED_FRACTION = 0.6
 
 _PARTNER = {"k1": "c1", "k2": "c2"}
-_NAMES = {"k1": "pad stiffness", "c1": "pad damping", "k2": "foundation stiffness",
-          "c2": "foundation damping", "m2": "sleeper mass"}
+PARAMETER_NAMES = {"k1": "pad stiffness", "c1": "pad damping", "k2": "foundation stiffness",
+                   "c2": "foundation damping", "m2": "sleeper mass"}
 _UNITS = {"k1": "N/m²", "c1": "N·s/m²", "k2": "N/m²", "c2": "N·s/m²", "m2": "kg/m"}
 
 
@@ -210,9 +210,8 @@ def fit_double_beam(
             raise FitError(f"only {int(sel.sum())} frequencies in {where} have coherence >= "
                            f"{coherence_min}; need >= {MIN_POINTS}")
         _check_resonance(e.h1[sel], f"{e.freq_hz[sel][0]:.0f}–{e.freq_hz[sel][-1]:.0f} Hz")
-        shift = 0.0 if e.exp_window_s is None else 1.0 / e.exp_window_s
         parts.append((e.freq_hz[sel], e.h1[sel], e.coherence[sel],
-                      np.full(int(sel.sum()), shift)))
+                      np.full(int(sel.sum()), e.shift)))
     if not parts:
         raise ConfigError("fit_double_beam needs at least one inertance estimate")
     f, h, coh, shift_a = (np.concatenate(x) for x in zip(*parts, strict=True))
@@ -357,10 +356,10 @@ def format_double_beam_fit(fit: DoubleBeamFit) -> str:
         v = fit.value(n)
         if n in fit.fitted:
             ratio = v / float(getattr(fit.base.double, n))
-            lines.append(f"  {_NAMES[n]:<21} {n} = {v:.4g} {_UNITS[n]}  "
+            lines.append(f"  {PARAMETER_NAMES[n]:<21} {n} = {v:.4g} {_UNITS[n]}  "
                          f"± {fit.uncertainty_rel[n]:.1%}  ({ratio:.2f} × base)")
         elif n in fit.not_identified:
-            lines.append(f"  {_NAMES[n]:<21} {n} = {v:.4g} {_UNITS[n]}  not identified "
+            lines.append(f"  {PARAMETER_NAMES[n]:<21} {n} = {v:.4g} {_UNITS[n]}  not identified "
                          f"(± {fit.not_identified[n]:.0%}): kept at the base value")
     lines.append(f"  residual {fit.residual:.2%} (coherence-weighted RMS)")
     return "\n".join(lines)

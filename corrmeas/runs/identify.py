@@ -60,7 +60,7 @@ from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.spectrum import welch
 from corrmeas.dynamics.beam import DoubleBeam
 from corrmeas.dynamics.presets import TrackModel
-from corrmeas.dynamics.trackfit import DEFAULT_FIT, FITTABLE, fit_identified
+from corrmeas.dynamics.trackfit import DEFAULT_FIT, FITTABLE, PARAMETER_NAMES, fit_identified
 from corrmeas.dynamics.transfer import axlebox_transfer
 from corrmeas.errors import ConfigError, FitError
 
@@ -290,11 +290,12 @@ def identify_stretch(replayed: Replayed, configs: Sequence[Any], from_m: float |
     """Every channel's spectrum over the stretch and the track identified there; also the
     configured track model. Refused (FitError) when the stretch crosses sections of
     different track models or the runs were measured with different ones."""
-    models = {_stretch_model(c.track, from_m, to_m, "the stretch").name for c in configs}
+    bases = [_stretch_model(c.track, from_m, to_m, "the stretch") for c in configs]
+    models = {b.name for b in bases}
     if len(models) > 1:
         raise FitError(f"the runs were measured with different track models over the "
                        f"stretch ({', '.join(sorted(models))}); give one configuration")
-    base = _stretch_model(configs[0].track, from_m, to_m, "the stretch")
+    base = bases[0]
     spectra = [run_spectrum(prof, f"{run} ch{ch}", from_m, to_m, group=ch)
                for run, ch, prof in replayed]
     by_run = [replace(s, label=s.label.rsplit(" ch", 1)[0]) for s in spectra]  # runs by file
@@ -465,15 +466,12 @@ def format_identification(ident: Identification) -> str:
     for n in FITTABLE:
         v = ident.value(n)
         if n in ident.fitted:
-            lines.append(f"  {_LABELS[n]:<21} {n} = {v:.4g}  ± {ident.uncertainty_rel[n]:.1%}  "
+            lines.append(f"  {PARAMETER_NAMES[n]:<21} {n} = {v:.4g}  "
+                         f"± {ident.uncertainty_rel[n]:.1%}  "
                          f"({v / float(getattr(ident.base.double, n)):.2f} × base)")
         elif n in ident.not_identified:
-            lines.append(f"  {_LABELS[n]:<21} {n} = {v:.4g}  not identified "
+            lines.append(f"  {PARAMETER_NAMES[n]:<21} {n} = {v:.4g}  not identified "
                          f"(± {ident.not_identified[n]:.0%}): kept at the base value")
     lines.append(f"  the runs' spectra disagree by {ident.disagreement_before_db:.2f} dB RMS "
                  f"with the base track, {ident.disagreement_after_db:.2f} dB with this one")
     return "\n".join(lines)
-
-
-_LABELS = {"k1": "pad stiffness", "c1": "pad damping", "k2": "foundation stiffness",
-           "c2": "foundation damping", "m2": "sleeper mass"}
