@@ -48,7 +48,9 @@ from corrmeas.dsp.geometry import (
 )
 from corrmeas.dsp.resample import history, resample_bandlimited
 from corrmeas.dsp.wheelsync import WheelEstimate, WheelSeparationSettings, WheelSeparator
+from corrmeas.dynamics.discrete import DiscreteRail, bay_mean_table
 from corrmeas.dynamics.hertz import hertz_constant
+from corrmeas.dynamics.presets import TrackModel
 from corrmeas.errors import ConfigError
 
 #: status reports kept (:attr:`Pipeline.status`, the latest; the unit sends one a second)
@@ -87,6 +89,15 @@ class PipelineSettings:
         resolvable at the patch.
     contact_half_length_m : float or None
         The patch half-length a, m; None: from Hertz theory for the vehicle.
+    supports : {"discrete", "continuous"}
+        The rail's support in the geometry filter where the track model gives a sleeper
+        spacing: "discrete" (default) inverts the wheel's mean transfer over a sleeper bay
+        (:mod:`corrmeas.dynamics.discrete`: right around the pinned–pinned frequency),
+        "continuous" the double beam throughout (as before; the simulator's linear tier).
+        Track without a spacing (embedded rail, slab) is continuous either way.
+    support_excess_db : float
+        1/3-octave bands whose sleeper-passing modulation excess is above this (dB) are
+        marked as support-modulated (0.3 dB).
     filter_chunk : int
         The geometry filter is given its input in pieces that end at multiples of this
         many samples of the sample clock (131 072, 5.1 s at 25.6 kHz; 0: as the samples
@@ -120,6 +131,8 @@ class PipelineSettings:
     roughness: str = "effective"
     contact_limit_db: float = 10.0
     contact_half_length_m: float | None = None
+    supports: str = "discrete"
+    support_excess_db: float = 0.3
     wheels: WheelSeparationSettings = field(default_factory=WheelSeparationSettings)
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
 
@@ -432,6 +445,9 @@ def contact_patch(cfg: RunConfig, s: PipelineSettings) -> ContactPatch:
     if s.roughness not in ("effective", "rail"):
         raise ConfigError(f"PipelineSettings.roughness must be 'effective' or 'rail', got "
                           f"{s.roughness!r}")
+    if s.supports not in ("discrete", "continuous"):
+        raise ConfigError(f"PipelineSettings.supports must be 'discrete' or 'continuous', "
+                          f"got {s.supports!r}")
     if s.resampling not in ("sinc", "linear"):
         raise ConfigError(f"PipelineSettings.resampling must be 'sinc' or 'linear', got "
                           f"{s.resampling!r}")
@@ -445,6 +461,14 @@ def contact_patch(cfg: RunConfig, s: PipelineSettings) -> ContactPatch:
                                   hertz_constant(v.wheel_diameter_m, v.wheel_state),
                                   v.static_wheel_load_n)
     return ContactPatch(a, s.contact_limit_db)
+
+
+def supports(model: TrackModel, s: PipelineSettings) -> DiscreteRail | None:
+    """The rail on discrete supports that the geometry filter inverts for ``model``, or
+    None (continuous double beam: no sleeper spacing, or ``s.supports`` says so)."""
+    if s.supports != "discrete" or model.sleeper_spacing_m is None:
+        return None
+    return DiscreteRail(model.double, model.sleeper_spacing_m)
 
 
 def _design(cfg: RunConfig, s: PipelineSettings) -> GeometryFilterDesign:
@@ -473,9 +497,14 @@ class Pipeline:
         self.contact = contact_patch(cfg, s)
         design = _design(cfg, s)
         v = cfg.vehicle
+        self.supports = {name: supports(m, s) for name, m in self.register.models.items()}
+        self.support_tables = {
+            name: None if r is None else bay_mean_table(r, v.unsprung_mass_kg, v.k_hertz, fs / 2)
+            for name, r in self.supports.items()}
         self.taps = [
-            design_geometry_fir(geometry_transfer(m.double, v.unsprung_mass_kg, v.k_hertz), design)
-            for m in self.register.models.values()
+            design_geometry_fir(geometry_transfer(m.double, v.unsprung_mass_kg, v.k_hertz,
+                                                  self.supports[name], fs / 2), design)
+            for name, m in self.register.models.items()
         ]
         settle = round(settle_time_s(self.taps[0], fs, s.settle_hz) * fs)
         wait = round(s.max_wait_s * fs)
@@ -655,7 +684,15 @@ class Pipeline:
         lower_edge = sec.level_wavelength_m / 10.0 ** 0.05
         cut = lower_edge < short * (1 - 1e-9)
         levels = np.where(cut, np.nan, sec.level_db) if cut.any() else sec.level_db
-        return dataclasses.replace(sec, level_db=levels, shortest_measured_m=short)
+        table = self.support_tables[self.register.order[int(
+            self.register.codes(np.array([sec.chainage_m]))[0])]]
+        excess = None
+        if table is not None:
+            # the sleeper-passing sidebands' share of each band, out of the level
+            excess = table.band_excess_db(sec.level_wavelength_m, sec.speed_ms)
+            levels = levels - excess
+        return dataclasses.replace(sec, level_db=levels, shortest_measured_m=short,
+                                   support_excess_db=excess)
 
     def roughness_label(self) -> dict[str, object]:
         """What the geometry and the levels show, for every output (report, profile)."""
@@ -669,7 +706,20 @@ class Pipeline:
             "contact_half_length_m": p.half_length_m,
             "contact_limit_db": p.limit_db if rail else None,
             "not_resolvable_below_m": p.limit_wavelength_m if rail else None,
+            "support_modulation": self.support_label(),
         }
+
+    def support_label(self) -> dict[str, object] | None:
+        """The default track model's sleeper-passing modulation excess (dB by frequency),
+        taken out of every 1/3-octave level; None on continuous support."""
+        table = self.support_tables[self.register.default]
+        if table is None:
+            return None
+        rail = self.supports[self.register.default]
+        assert rail is not None
+        return {"spacing_m": rail.spacing_m, "pinned_pinned_hz": round(rail.pinned_pinned_hz(), 1),
+                "rail_loss_factor": rail.rail_loss_factor,
+                **table.label(self.settings.support_excess_db)}
 
     def take_deferred(self) -> list[tuple[int, DistanceGrid]]:
         """The geometry pieces not yet analysed (with :attr:`defer_analysis`), in order."""

@@ -18,6 +18,7 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from corrmeas.analysis.spectrum import SectionSpectrum, third_octave_levels
+from corrmeas.dynamics.discrete import BayMeanTable
 from corrmeas.pipeline import Pipeline, PipelineSettings
 from firmware_sim.physics.contact_patch import average_under_patch
 from firmware_sim.run import Simulation
@@ -115,10 +116,12 @@ def simulate_and_measure(speed_kmh: float, length_m: float = 40.0, seed: int = 5
                pl.roughness_label())
 
 
-def levels(run: Run, truth: str = "rail"
+def levels(run: Run, truth: str = "rail", corrected: bool = True
            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Band centres (m), measured and true levels (dB re 1 µm), EN 15610 Method A, 1 m
-    segments; ``truth`` "rail" or "effective" (the rail averaged under the patch)."""
+    segments; ``truth`` "rail" or "effective" (the rail averaged under the patch). The
+    measured levels have the sleeper-passing modulation excess that the run's roughness
+    label states taken out (as ``corrmeas roughness`` does) unless ``corrected`` is False."""
     dx = float(np.median(np.diff(run.chainage_m)))
     ok = np.isfinite(run.measured_m)
     ref = run.rail_m if truth == "rail" else run.effective_m
@@ -126,26 +129,26 @@ def levels(run: Run, truth: str = "rail"
                                     shortest_m=SHORTEST_M, longest_m=LONGEST_M)
     _, true = third_octave_levels(ref, dx, valid=ok, segment_m=1.0,
                                   shortest_m=SHORTEST_M, longest_m=LONGEST_M)
+    label = run.roughness.get("support_modulation")
+    table = BayMeanTable.from_label(label) if isinstance(label, dict) else None
+    if corrected and table is not None:
+        meas = meas - table.band_excess_db(lam, run.speed_kmh / 3.6)
     return lam, meas, true
 
 
-DISCRETE_SUPPORT_HZ = (1000.0, 1800.0)
-"""Where the independent tier's discretely supported rail differs from the continuous
-double beam the measurement inverts (the pinned–pinned region of 0.6 m sleeper bays:
-about 1.25 kHz for an Euler rail): bands centred there read up to +0.9 dB (seed-ballasted,
-measured 2026-12-21 on 40–80 m runs: +0.84 dB at 25 mm and +0.2…0.3 dB at 31.6 mm
-(1.05 kHz) at 120 km/h, +0.82 dB at 15.8 mm at 80 km/h) with point contact and with the
-patch; with the simulator's continuous-beam (linear) tier the same bands are within
-0.03 dB. A track-model error, not a short-wave one: excluded from the short-wave
-tolerances here."""
+def excess(run: Run, wavelength_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The modulation excess per band that the run's label states, dB (0: none)."""
+    label = run.roughness.get("support_modulation")
+    table = BayMeanTable.from_label(label) if isinstance(label, dict) else None
+    if table is None:
+        return np.zeros(np.shape(wavelength_m))
+    return table.band_excess_db(wavelength_m, run.speed_kmh / 3.6)
 
 
-def judged(wavelength_m: NDArray[np.float64], speed_kmh: float,
-           shortest_m: float = 0.0099) -> NDArray[np.bool_]:
-    """Bands judged: from ``shortest_m`` up, outside :data:`DISCRETE_SUPPORT_HZ`."""
-    f = speed_kmh / 3.6 / wavelength_m
-    lo, hi = DISCRETE_SUPPORT_HZ
-    return np.asarray((wavelength_m >= shortest_m) & ~((f >= lo) & (f <= hi)))
+def judged(wavelength_m: NDArray[np.float64], shortest_m: float = 0.0099
+           ) -> NDArray[np.bool_]:
+    """Bands judged: from ``shortest_m`` up."""
+    return np.asarray(wavelength_m >= shortest_m)
 
 
 def band_rms(h: NDArray[np.float64], dx: float, lo_m: float, hi_m: float) -> float:
@@ -173,8 +176,8 @@ PATCHES = (("point", "", None), ("10 mm", 'contact_patch = "hertz"\ncontact_patc
 
 def table(speeds: tuple[float, ...] = (30.0, 80.0, 120.0), length_m: float = 60.0) -> str:
     """Per-band level error (corrected rail − rail, dB) and band-RMS error by speed and patch;
-    "n.r." where the report calls the band not resolvable at the patch; bands marked * are
-    centred in the discrete supports' region (:data:`DISCRETE_SUPPORT_HZ`)."""
+    "n.r." where the report calls the band not resolvable at the patch; bands marked * had
+    more than 0.3 dB of sleeper-passing modulation taken out (the label's excess)."""
     rows: list[str] = []
     for name, contact, half in PATCHES:
         settings = (PipelineSettings() if not contact else
@@ -187,7 +190,7 @@ def table(speeds: tuple[float, ...] = (30.0, 80.0, 120.0), length_m: float = 60.
             if not rows:
                 rows.append(f"{'patch':14s} {'km/h':>4s} " + "".join(
                     f"{x * 1e3:>7.1f}" for x in lam) + "   band RMS err % 10–30 30–100 100–300 mm")
-            flag = ~judged(lam, kmh, 0.0)
+            flag = excess(run, lam) > 0.3
             cells = ["   n.r." if c / 10**0.05 < limit else
                      f"{d:+6.2f}{'*' if f else ' '}" for c, d, f in
                      zip(lam, meas - rail, flag, strict=True)]

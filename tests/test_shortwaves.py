@@ -21,25 +21,25 @@ RAIL = PipelineSettings(roughness="rail")
 def test_point_contact_levels_from_10_mm_up_within_0_3_db(kmh):
     run = simulate_and_measure(kmh)
     lam, meas, rail = levels(run)
-    ok = judged(lam, kmh)
+    ok = judged(lam)
     assert ok.sum() >= 13
     err = (meas - rail)[ok]
     assert np.abs(err).max() < 0.3, dict(zip((lam[ok] * 1e3).round(1), err.round(2), strict=False))
     rms = rms_errors(run)
     assert abs(rms[1]) < 0.02
     assert abs(rms[2]) < 0.02
-    if kmh < 60:  # at speed the 10–30 mm band holds the discrete-support region
-        assert abs(rms[0]) < 0.05
+    assert abs(rms[0]) < 0.05
 
 
 def test_the_chain_itself_loses_nothing_at_120_kmh():
     """With the continuous-beam (linear) tier there is no track-model error: what is left
     is the chain's own short-wave loss (linear interpolation: −0.49 dB at 10 mm)."""
-    run = simulate_and_measure(120.0, physics="linear")
+    continuous = PipelineSettings(supports="continuous")  # the linear tier's own track
+    run = simulate_and_measure(120.0, physics="linear", settings=continuous)
     lam, meas, rail = levels(run)
     assert np.abs(meas - rail).max() < 0.1  # every band 7.9–315 mm
-    lin = simulate_and_measure(120.0, physics="linear",
-                               settings=PipelineSettings(resampling="linear"))
+    lin = simulate_and_measure(120.0, physics="linear", settings=PipelineSettings(
+        resampling="linear", supports="continuous"))
     lam, meas, rail = levels(lin)
     assert (meas - rail)[np.argmin(np.abs(lam - 0.01))] < -0.35
 
@@ -52,7 +52,7 @@ def test_patch_corrected_rail_within_0_5_db_where_resolvable_and_marked_below(km
     assert limit == pytest.approx(ContactPatch(0.00605).limit_wavelength_m, rel=0.01)
     lam, meas, rail = levels(run)
     resolvable = lam / 10**0.05 >= limit
-    ok = judged(lam, kmh) & resolvable
+    ok = judged(lam) & resolvable
     assert ok.sum() >= 11
     err = (meas - rail)[ok]
     assert np.abs(err).max() < 0.5, dict(zip((lam[ok] * 1e3).round(1), err.round(2), strict=False))
@@ -73,7 +73,7 @@ def test_without_correction_the_effective_roughness_is_reported_and_labelled():
     assert run.roughness["shows"] == "effective roughness"
     assert run.roughness["not_resolvable_below_m"] is None
     lam, meas, eff = levels(run, truth="effective")
-    ok = judged(lam, 60.0)
+    ok = judged(lam)
     assert np.abs((meas - eff)[ok]).max() < 0.3
     _, _, rail = levels(run)
     i = np.argmin(np.abs(lam - 0.02))

@@ -419,6 +419,9 @@ class SectionSpectrum:
     shortest_measured_m : float
         Shortest wavelength measured in this section (its speed, the sample rate and,
         for the rail roughness, the contact patch), m; 0 where not stated.
+    support_excess_db : ndarray or None
+        Per level band, what the rail's discrete supports' modulation added and was taken
+        out of ``level_db``, dB (:mod:`corrmeas.dynamics.discrete`); None: nothing taken out.
     """
 
     rail: str
@@ -436,6 +439,7 @@ class SectionSpectrum:
     level_wavelength_m: FloatArray
     level_db: FloatArray
     shortest_measured_m: float = 0.0
+    support_excess_db: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -37,6 +37,7 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from corrmeas.dynamics.beam import RailModel
+from corrmeas.dynamics.discrete import DiscreteRail, bay_mean_table
 from corrmeas.dynamics.transfer import axlebox_transfer
 from corrmeas.errors import ConfigError
 
@@ -104,12 +105,18 @@ def min_speed_ms(design: GeometryFilterDesign, longest_wavelength_m: float) -> f
 
 
 def geometry_transfer(
-    rail: RailModel, M_w: float, k_H: float
+    rail: RailModel, M_w: float, k_H: float, supports: DiscreteRail | None = None,
+    f_max_hz: float = 12800.0,
 ) -> TransferFn:
-    """G(f) = −H_ÿ(f) for a rail model and wheel (Y_g = G·Ÿ_w), for f > 0."""
+    """G(f) = −H_ÿ(f) for a rail model and wheel (Y_g = G·Ÿ_w), for f > 0.
+
+    With ``supports`` (the rail on discrete supports) H_ÿ is the wheel's mean over a bay,
+    :func:`corrmeas.dynamics.discrete.bay_mean_transfer`, up to ``f_max_hz``."""
+    table = None if supports is None else bay_mean_table(supports, M_w, k_H, f_max_hz)
 
     def g(f: NDArray[np.float64]) -> NDArray[np.complex128]:
-        return axlebox_transfer(f, rail, M_w, k_H).geometry_per_acceleration
+        out = axlebox_transfer(f, rail, M_w, k_H).geometry_per_acceleration
+        return out if table is None else out * table.ratio_at(f)
 
     return g
 
