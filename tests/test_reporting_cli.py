@@ -69,13 +69,14 @@ def test_roughness_csv_has_exactly_the_columns(tmp_path):
     assert code == 0
     with out.open(newline="") as f:
         rows = list(csv.reader(f))
-    assert rows[0] == ["wavelength_m", "level_db", "limit_db", "exceedance_db"]
+    assert rows[0] == ["wavelength_m", "level_db", "limit_db", "exceedance_db",
+                       "support_excess_db"]
     body = {r[0]: r[1:] for r in rows[1:]}
     assert list(body)[:3] == ["0.25", "0.2", "0.16"]
     assert list(body)[-1] == "0.0025"
     assert body["0.05"][0] == "16.99"  # 20·lg(10/√2)
-    assert body["0.05"][1:] == ["-1.10", "18.09"]
-    assert body["0.0025"][1:] == ["", ""]  # no ISO 3095 limit there
+    assert body["0.05"][1:] == ["-1.10", "18.09", "0.00"]  # a CSV states no supports
+    assert body["0.0025"][1:] == ["", "", "0.00"]  # no ISO 3095 limit there
     assert "max exceedance +18.1 dB at 50 mm: above the ISO 3095 limit" in text
     assert "0 spike(s) removed" in text
 
@@ -102,7 +103,7 @@ def test_roughness_of_a_two_channel_parquet(tmp_path):
     assert code == 0
     rows = list(csv.reader(out.open()))
     assert rows[0] == ["channel", "rail", "wavelength_m", "level_db", "limit_db",
-                       "exceedance_db"]
+                       "exceedance_db", "support_excess_db"]
     assert {(r[0], r[1]) for r in rows[1:]} == {("0", "left"), ("1", "right")}
     ch1 = [r[2:] for r in rows[1:] if r[0] == "1"]
     assert ch1 == one[1:]  # the same levels as with --channel 1

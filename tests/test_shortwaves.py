@@ -11,7 +11,7 @@ import pytest
 
 from corrmeas.dsp.contact import ContactPatch
 from corrmeas.pipeline import PipelineSettings
-from tests.shortwaves import judged, levels, rms_errors, simulate_and_measure
+from tests.shortwaves import excess, judged, levels, rms_errors, simulate_and_measure
 
 PATCH = 'contact_patch = "hertz"'  # the simulator's own patch: a = √(R·δ) = 6.0 mm
 RAIL = PipelineSettings(roughness="rail")
@@ -25,6 +25,14 @@ def test_point_contact_levels_from_10_mm_up_within_0_3_db(kmh):
     assert ok.sum() >= 13
     err = (meas - rail)[ok]
     assert np.abs(err).max() < 0.3, dict(zip((lam[ok] * 1e3).round(1), err.round(2), strict=False))
+    # what the sleepers' passing added (the levels before the excess is taken out) is the
+    # excess the quasi-static bay model predicts, to 0.3 dB
+    raw = levels(run, corrected=False)[1]
+    ex = excess(run, lam)
+    modulated = ex > 0.3
+    assert modulated.any() == (kmh >= 80)
+    assert (np.abs(raw - rail - ex)[modulated] < 0.3).all()
+    assert ((raw - rail)[modulated] > 0.3).all()
     rms = rms_errors(run)
     assert abs(rms[1]) < 0.02
     assert abs(rms[2]) < 0.02

@@ -22,7 +22,9 @@ from corrmeas.offline import replay
 from corrmeas.reporting.inputs import read_profiles
 from corrmeas.runs.refalign import increasing
 from corrmeas.runs.trends import TrendSettings, align
+from corrmeas.dynamics.discrete import support_table
 from corrmeas.runs.validate import validate
+from corrmeas.sinks.profile import read_roughness_label
 from corrmeas.sources.files import open_recording
 from firmware_sim.scenario import parse_scenario
 from firmware_sim.trolley import Trolley, trolley_record, write_trolley_csv
@@ -66,10 +68,14 @@ def _run_error_m(run: Profile, truth: Truth, at_m: float) -> float:
 
 @pytest.mark.parametrize("dx_m", [0.001, 0.002])
 def test_finds_offset_and_scale_and_passes(replayed, truth, dx_m):
-    run, _ = replayed
+    run, path = replayed
     t = Trolley(dx_m=dx_m, offset_m=4.1, scale_error=0.003, noise_rms_m=0.5e-6, seed=7)
     ref, x0 = _reference(truth, 41050.0, 150.0, t)
-    v = validate(run, ref)
+    # the run's 1/3-octave levels with the sleeper-passing modulation its label states
+    # taken out, as every output of the run shows them
+    support = support_table(read_roughness_label(path))
+    assert support is not None
+    v = validate(run, ref, support=support)
     expected_offset = 41050.0 + _run_error_m(run, truth, 41050.0) - x0
     assert abs(v.alignment.offset_m - expected_offset) < 1e-3
     assert abs(v.alignment.scale * 1.003 - 1.0) < 5e-4
@@ -149,8 +155,15 @@ def test_cli_on_the_shipped_log_and_reference(replayed, tmp_path, capsys):
     for b in doc["bands"]:
         assert set(b) >= {"band", "rms_run_um", "rms_ref_um", "diff_um", "allowed_um", "ok"}
         assert b["ok"] is True
-    assert {"wavelength_m", "level_run_db", "level_ref_db", "diff_db"} <= set(
-        doc["third_octave"][0])
+    assert {"wavelength_m", "level_run_db", "level_ref_db", "diff_db",
+            "support_excess_db"} <= set(doc["third_octave"][0])
+    # at 114 km/h the pinned–pinned region (1.25 kHz) is the 25 mm band: its excess is out
+    by_band = {round(t["wavelength_m"] * 1e3, 1): t for t in doc["third_octave"]}
+    assert by_band[25.0]["support_excess_db"] == pytest.approx(1.2, abs=0.15)
+    assert abs(by_band[25.0]["diff_db"]) < 0.5
+    marked = [line.split()[0] for line in text.splitlines() if "support-modulated" in line]
+    assert "25.0" in marked
+    assert "50.0" not in marked
     rows = cs.read_text().splitlines()
     assert rows[0].startswith("table,band,wavelength_m,rms_run_um")
     assert sum(r.startswith("band,") for r in rows) == 4
@@ -234,3 +247,21 @@ def test_cli_distance_from_the_trolley_start(replayed, truth, tmp_path, capsys):
     assert doc["verdict"] == "pass"
     assert main(["validate", str(parquet), "--reference", str(p), "--vehicle", "v.toml"]) == 2
     assert "--vehicle replays a recorded run" in capsys.readouterr().err
+
+
+def test_roughness_takes_the_support_modulation_out_and_says_so(replayed, capsys):
+    """`corrmeas roughness` on the run's profile: the levels with the modulation excess its
+    label states taken out (at the stretch's median speed), marked per band."""
+    _, parquet = replayed
+    label = read_roughness_label(parquet)["support_modulation"]
+    assert label["spacing_m"] == 0.6
+    assert label["pinned_pinned_hz"] == pytest.approx(1254.6, abs=0.1)
+    assert main(["roughness", str(parquet), "--channel", "0"]) == 0
+    text = capsys.readouterr().out
+    row = next(line for line in text.splitlines() if line.strip().startswith("25 "))
+    assert "support-modulated" in row
+    excess = float(row.split("support-modulated:")[1].split()[0])
+    assert 0.9 < excess < 1.5
+    assert "the sleepers' passing (pinned–pinned 1254.6 Hz)" in text
+    assert "support-modulated" not in next(line for line in text.splitlines()
+                                          if line.strip().startswith("50 "))

@@ -75,8 +75,9 @@ RAIL_LOSS_FACTOR = 0.02
 """Default loss factor of the rail's bending (hysteretic), dimensionless: rails measure
 0.01–0.03 (Thompson, *Railway Noise and Vibration*, 2009, ch. 3)."""
 
-BRILLOUIN_POINTS = 48
-"""Midpoints over half the Brillouin zone (0, π/d) for the κ integral."""
+BRILLOUIN_STEP = 0.11
+"""Step of the midpoints over half the Brillouin zone (0, π/d) for the κ integral, 1/m
+(48 points for 0.6 m: within 0.001 dB of 512 around the pinned–pinned peak)."""
 
 BAY_POSITIONS = 8
 """Wheel positions over half a bay (0, d/2) for the bay means (α is even about d/2)."""
@@ -148,7 +149,8 @@ class DiscreteRail:
         # the four roots of r⁴ = q; at f = 0 a tiny q keeps the partial fractions finite
         q = np.where(np.abs(q) > 0, q, 1e-30)
         roots = q ** 0.25 * np.array([1, 1j, -1, -1j])[None, :, None]  # (nf, 4, 1)
-        kappa = (np.arange(BRILLOUIN_POINTS) + 0.5) * (math.pi / d) / BRILLOUIN_POINTS
+        nk = max(16, math.ceil(math.pi / d / BRILLOUIN_STEP))
+        kappa = (np.arange(nk) + 0.5) * (math.pi / d) / nk
         u = kappa[None, None, :] - roots  # (nf, 4, nk)
         c = 1.0 / (4.0 * roots**3 * ei) * (d / 2.0)  # partial-fraction weight · d/2
         inv_s = 1.0 / np.sin(u * d / 2.0)
@@ -292,3 +294,22 @@ def bay_mean_table(rail: DiscreteRail, M_w: float, k_H: float, f_max_hz: float
         _TABLES.clear()
     _TABLES[key] = table
     return table
+
+
+def support_table(roughness: object) -> BayMeanTable | None:
+    """The modulation excess a run's ``roughness`` label states (its
+    ``support_modulation``), or None (continuous support, or an older output)."""
+    if not isinstance(roughness, dict):
+        return None
+    label = roughness.get("support_modulation")
+    return BayMeanTable.from_label(label) if isinstance(label, dict) else None
+
+
+def median_speed_ms(speed_ms: NDArray[np.floating] | None, usable: NDArray[np.bool_]
+                    ) -> float | None:
+    """The median speed over the usable samples, m/s (None if there is none)."""
+    if speed_ms is None:
+        return None
+    s = np.asarray(speed_ms, dtype=np.float64)[usable]
+    s = s[np.isfinite(s) & (s > 0)]
+    return float(np.median(s)) if s.size else None

@@ -75,6 +75,7 @@ def _select(channels: list[Any], channel: int | None, path: str) -> list[Any]:
 
 def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
     """Run ``corrmeas roughness``."""
+    from corrmeas.dynamics.discrete import median_speed_ms, support_table
     from corrmeas.reporting.inputs import read_profiles
     from corrmeas.sinks.profile import read_roughness_label
     from corrmeas.standards.en15610 import MIN_LINES_PER_BAND, roughness_spectrum
@@ -84,12 +85,16 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
     check_outputs(((args.csv, "--csv"),), args.overwrite)
     chans = _select(read_profiles(args.profile), args.channel, args.profile)
     label = read_roughness_label(Path(args.profile))
+    support = support_table(label)
+    sup_label = label.get("support_modulation") or {}
+    assert isinstance(sup_label, dict)
+    threshold = float(sup_label.get("threshold_db", 0.3))
     limit = label.get("not_resolvable_below_m")
     limit_m = float(limit) if isinstance(limit, int | float) else 0.0
     if args.from_m is not None and args.to_m is not None and args.to_m <= args.from_m:
         raise ConfigError(f"--to-m ({args.to_m:g}) must be greater than --from-m "
                           f"({args.from_m:g})")
-    csv_levels: list[tuple[Any, Any]] = []  # (channel, levels) for --csv
+    csv_levels: list[tuple[Any, Any, Any]] = []  # (channel, levels, excess) for --csv
     for c in chans:
         prof = chainage_slice(c.profile, args.from_m, args.to_m)
         if prof is None:
@@ -105,6 +110,11 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
         if gone.any():
             levels = dataclasses.replace(levels, level_db=np.where(gone, np.nan,
                                                                    levels.level_db))
+        # the sleeper-passing modulation the run's label states: out of every level
+        speed = median_speed_ms(prof.speed_ms, prof.usable)
+        excess = (support.band_excess_db(levels.wavelength_m, speed)
+                  if support is not None and speed else np.zeros(levels.level_db.size))
+        levels = dataclasses.replace(levels, level_db=levels.level_db - excess)
         ex = exceedance(levels)
         if label:
             out.write(f"shows: {label.get('shows')} ({label.get('meaning')})\n")
@@ -121,12 +131,19 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
                           "this patch\n")
                 continue
             coarse = " *" if levels.coarse[i] else ""
+            if excess[i] > threshold:
+                coarse += f"  support-modulated: {excess[i]:.1f} dB taken out"
             out.write(f"{ex.nominal_wavelength_m[i] * 1e3:>13g} {_f(ex.level_db[i], '9.1f')} "
                       f"{_f(ex.limit_db[i], '10.1f')} {_f(ex.exceedance_db[i], '+9.1f')}"
                       f"{coarse}\n")
         if levels.coarse.any():
             out.write(f"  * fewer than {MIN_LINES_PER_BAND:g} DFT lines in the band: level "
                       "biased low and leaking into neighbours; use a longer --segment-m\n")
+        if (excess > threshold).any():
+            out.write(f"  support-modulated: at {speed * 3.6:.0f} km/h the sleepers' passing "
+                      f"(pinned–pinned {sup_label.get('pinned_pinned_hz')} Hz) adds rail "
+                      "waves of other lengths to these bands; the excess the track model "
+                      "gives is taken out\n")
         if gone.any():
             out.write(f"  not resolvable: the bands reaching below {limit_m * 1e3:.1f} mm, "
                       f"where the contact patch attenuates by more than "
@@ -139,10 +156,10 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
             out.write(f"max exceedance {m:+.1f} dB at {where}: {verdict} the ISO 3095 limit\n")
         if args.section_m:
             out.write(_sections_table(prof, args.section_m, args.segment_m))
-        csv_levels.append((c, levels))
+        csv_levels.append((c, levels, excess))
     if args.csv:
         if len(csv_levels) == 1:
-            write_roughness_csv(args.csv, csv_levels[0][1])
+            write_roughness_csv(args.csv, csv_levels[0][1], csv_levels[0][2])
         else:
             write_roughness_csv_channels(args.csv, csv_levels)
         out.write(f"wrote {args.csv}\n")
@@ -205,12 +222,14 @@ def _f(v: float, spec: str) -> str:
 #: The columns of ``corrmeas roughness --csv`` (one channel); several channels add
 #: ``channel,rail`` in front (:func:`write_roughness_csv_channels`).
 ROUGHNESS_CSV_COLUMNS: tuple[str, ...] = ("wavelength_m", "level_db", "limit_db",
-                                          "exceedance_db")
+                                          "exceedance_db", "support_excess_db")
 
 
-def write_roughness_csv(path: str | Path, levels: Any) -> None:
-    """``wavelength_m,level_db,limit_db,exceedance_db``, one row per band (longest first);
-    limit and exceedance empty outside the ISO 3095 range, level empty if zero power."""
+def write_roughness_csv(path: str | Path, levels: Any, excess: Any = None) -> None:
+    """``wavelength_m,level_db,limit_db,exceedance_db,support_excess_db``, one row per band
+    (longest first); limit and exceedance empty outside the ISO 3095 range, level empty if
+    zero power; ``support_excess_db`` the sleeper-passing modulation taken out of the
+    level (0 on continuous support)."""
     import csv
 
     from corrmeas.standards.iso3095 import exceedance
@@ -219,16 +238,19 @@ def write_roughness_csv(path: str | Path, levels: Any) -> None:
     with Path(path).open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(list(ROUGHNESS_CSV_COLUMNS))
+        e = np.zeros(ex.nominal_wavelength_m.size) if excess is None else excess
         for i in range(ex.nominal_wavelength_m.size):
             w.writerow([
                 f"{ex.nominal_wavelength_m[i]:g}",
                 _cell(ex.level_db[i]),
                 _cell(ex.limit_db[i]),
                 _cell(ex.exceedance_db[i]),
+                _cell(e[i]),
             ])
 
 
-def write_roughness_csv_channels(path: str | Path, per_channel: list[tuple[Any, Any]]) -> None:
+def write_roughness_csv_channels(path: str | Path, per_channel: list[tuple[Any, Any, Any]]
+                                 ) -> None:
     """Several channels in one file: ``channel,rail,`` and the columns of
     :func:`write_roughness_csv`, one row set per channel (in channel order, each longest
     band first) — a long table a spreadsheet filters or pivots by channel."""
@@ -239,13 +261,13 @@ def write_roughness_csv_channels(path: str | Path, per_channel: list[tuple[Any, 
     with Path(path).open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(["channel", "rail", *ROUGHNESS_CSV_COLUMNS])
-        for chan, levels in per_channel:
+        for chan, levels, excess in per_channel:
             ex = exceedance(levels)
             ch = "" if chan.channel is None else str(chan.channel)
             for i in range(ex.nominal_wavelength_m.size):
                 w.writerow([ch, chan.rail or "", f"{ex.nominal_wavelength_m[i]:g}",
                             _cell(ex.level_db[i]), _cell(ex.limit_db[i]),
-                            _cell(ex.exceedance_db[i])])
+                            _cell(ex.exceedance_db[i]), _cell(excess[i])])
 
 
 def _cell(v: float) -> str:

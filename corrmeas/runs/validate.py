@@ -46,6 +46,7 @@ from scipy import signal
 from corrmeas.analysis.bands import band_signals, band_traces
 from corrmeas.analysis.profile import Profile
 from corrmeas.analysis.settings import AnalysisSettings
+from corrmeas.dynamics.discrete import BayMeanTable, median_speed_ms
 from corrmeas.errors import ConfigError
 from corrmeas.runs.refalign import (
     AlignSettings,
@@ -141,6 +142,7 @@ class ThirdOctaveComparison:
     level_run_db: float
     level_ref_db: float
     coarse: bool
+    support_excess_db: float = 0.0  # the sleeper-passing modulation taken out of the run's
 
     @property
     def diff_db(self) -> float:
@@ -210,7 +212,8 @@ def _common(run: Profile, ref_h: FloatArray, ref_ok: NDArray[np.bool_], from_m: 
     a, b = int(idx[0]), int(idx[-1]) + 1
     m = mask[a:b]
     h_run = np.where(m, run.height_m[a:b], np.nan)
-    p_run = Profile(run.rail, run.dx_m, float(c[a]), 0.0, 1, h_run, m.copy())
+    speed = None if run.speed_ms is None else run.speed_ms[a:b]
+    p_run = Profile(run.rail, run.dx_m, float(c[a]), 0.0, 1, h_run, m.copy(), speed)
     p_ref = Profile(run.rail, run.dx_m, float(c[a]), 0.0, 1, np.where(m, ref_h[a:b], np.nan),
                     m.copy())
     return p_run, p_ref
@@ -218,9 +221,12 @@ def _common(run: Profile, ref_h: FloatArray, ref_ok: NDArray[np.bool_], from_m: 
 
 def validate(run: Profile, reference: Profile, settings: ValidateSettings | None = None, *,
              from_m: float | None = None, to_m: float | None = None,
-             where: str = "reference") -> Validation:
+             where: str = "reference", support: BayMeanTable | None = None) -> Validation:
     """Align ``reference`` (its positions as path distance, increasing) to ``run`` (as the
-    replay hands it over) and compare the two on the stretch they share.
+    replay hands it over) and compare the two on the stretch they share. ``support``: the
+    sleeper-passing modulation excess the run's label states
+    (:func:`corrmeas.dynamics.discrete.support_table`), taken out of the run's 1/3-octave
+    levels at its median speed as every output of the run does.
 
     Raises
     ------
@@ -247,7 +253,7 @@ def validate(run: Profile, reference: Profile, settings: ValidateSettings | None
     length = float(p_run.usable.sum() * p_run.dx_m)
     _check_length(length, s, where, "the common stretch is")
     bands = compare_bands(p_run, p_ref, s)
-    thirds = compare_third_octaves(p_run, p_ref, s)
+    thirds = compare_third_octaves(p_run, p_ref, s, support)
     end = p_run.x0_m + (p_run.n_samples - 1) * p_run.dx_m
     return Validation(mapping, p_run.x0_m, end, length, bands, thirds, p_run, p_ref, s)
 
@@ -337,9 +343,11 @@ def band_coherence(run: Profile, ref: Profile, s: ValidateSettings) -> FloatArra
     return out
 
 
-def compare_third_octaves(run: Profile, ref: Profile, s: ValidateSettings
+def compare_third_octaves(run: Profile, ref: Profile, s: ValidateSettings,
+                          support: BayMeanTable | None = None
                           ) -> list[ThirdOctaveComparison]:
-    """EN 15610 levels of both over the bands' wavelength range."""
+    """EN 15610 levels of both over the bands' wavelength range (the run's with the
+    ``support`` modulation excess taken out)."""
     from corrmeas.standards.en15610 import roughness_spectrum
 
     lo = min(b.shortest_m for b in s.analysis.bands)
@@ -347,6 +355,9 @@ def compare_third_octaves(run: Profile, ref: Profile, s: ValidateSettings
     kw = {"segment_m": s.segment_m, "shortest_m": lo, "longest_m": hi}
     lr, _ = roughness_spectrum(run.height_m, run.dx_m, valid=run.usable, **kw)
     lf, _ = roughness_spectrum(ref.height_m, ref.dx_m, valid=ref.usable, **kw)
-    return [ThirdOctaveComparison(float(w), float(a), float(b), bool(c))
-            for w, a, b, c in zip(lr.nominal_wavelength_m, lr.level_db, lf.level_db, lr.coarse,
-                                  strict=True)]
+    speed = median_speed_ms(run.speed_ms, run.usable)
+    excess = (support.band_excess_db(lr.wavelength_m, speed) if support and speed
+              else np.zeros(lr.level_db.size))
+    return [ThirdOctaveComparison(float(w), float(a - e), float(b), bool(c), float(e))
+            for w, a, b, c, e in zip(lr.nominal_wavelength_m, lr.level_db, lf.level_db,
+                                     lr.coarse, excess, strict=True)]

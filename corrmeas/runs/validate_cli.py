@@ -88,8 +88,9 @@ def _tolerances(given: list[str] | None) -> dict[str, float]:
     return tol
 
 
-def _run_profile(args: argparse.Namespace) -> tuple[Any, str, str | None]:
-    """The run's chosen channel (a ChannelProfile), what was read, and any damage."""
+def _run_profile(args: argparse.Namespace) -> tuple[Any, str, str | None, Any]:
+    """The run's chosen channel (a ChannelProfile), what was read, any damage, and the
+    run's ``roughness`` label (from its report or its profile; {} where neither says)."""
     if args.vehicle:
         from corrmeas.offline import replay
 
@@ -100,11 +101,17 @@ def _run_profile(args: argparse.Namespace) -> tuple[Any, str, str | None]:
         result = replay(args.run, args.vehicle, batch_frames=None, keep_profiles=True)
         chans, source, damage = result.profiles(), f"replayed {args.run} with {args.vehicle}", \
             result.damage
+        roughness = result.report.get("roughness", {})
     else:
         from corrmeas.runs.compare import load_run
 
+        from corrmeas.sinks.profile import read_roughness_label
+
         r = load_run(args.run)
         chans, source, damage = r.profiles, "; ".join(r.sources), r.damage
+        roughness = (r.raw_report or {}).get("roughness") or next(
+            (read_roughness_label(Path(c.source)) for c in chans
+             if str(c.source).endswith(".parquet")), {})
     chans = [c for c in chans if c.channel is not None]
     if not chans:
         raise ConfigError(f"{args.run}: no channel profile (a recorded run or a --profile "
@@ -118,7 +125,7 @@ def _run_profile(args: argparse.Namespace) -> tuple[Any, str, str | None]:
     if not pick:
         have = ", ".join(f"ch{c.channel} {c.rail}" for c in chans)
         raise ConfigError(f"{args.run}: no {what} (channels: {have})")
-    return pick[0], source, damage
+    return pick[0], source, damage, roughness
 
 
 def _reference(path: str, start_m: float) -> Any:
@@ -150,9 +157,11 @@ def validate_main(args: argparse.Namespace, out: TextIO | None = None,
                                 align=AlignSettings(max_lag_m=args.max_lag_m))
     ref = _reference(args.reference, args.ref_start_m)
     check_spacing(ref, settings, args.reference)
-    chan, source, damage = _run_profile(args)
+    from corrmeas.dynamics.discrete import support_table
+
+    chan, source, damage, roughness = _run_profile(args)
     v = validate(chan.profile, ref, settings, from_m=args.from_m, to_m=args.to_m,
-                 where=args.reference)
+                 where=args.reference, support=support_table(roughness))
     out.write(f"run: {args.run} ({source}), {chan.label}\n"
               f"reference: {args.reference}, {ref.dx_m * 1e3:g} mm spacing\n")
     out.write(format_validation(v) + "\n")
@@ -204,6 +213,8 @@ def format_validation(v: Any) -> str:
     lines += ["", f"{'λ mm':>7}{'run dB':>9}{'ref dB':>9}{'diff dB':>9}   (EN 15610, re 1 µm)"]
     for t in v.third_octave:
         note = "  coarse" if t.coarse else ""
+        if t.support_excess_db > 0.3:
+            note += f"  support-modulated: {t.support_excess_db:.2f} dB taken out"
         lines.append(f"{t.wavelength_m * 1e3:>7.1f}{_f(t.level_run_db, '.2f', 9)}"
                      f"{_f(t.level_ref_db, '.2f', 9)}{_f(t.diff_db, '.2f', 9)}{note}")
     lines += ["", f"verdict: {v.verdict.upper()}"]
@@ -232,7 +243,8 @@ def band_rows(v: Any) -> list[dict[str, Any]]:
 def third_octave_rows(v: Any) -> list[dict[str, Any]]:
     """The 1/3-octave table (dB re 1 µm)."""
     return [{"wavelength_m": t.wavelength_m, "level_run_db": t.level_run_db,
-             "level_ref_db": t.level_ref_db, "diff_db": t.diff_db, "coarse": t.coarse}
+             "level_ref_db": t.level_ref_db, "diff_db": t.diff_db, "coarse": t.coarse,
+             "support_excess_db": t.support_excess_db}
             for t in v.third_octave]
 
 
@@ -254,7 +266,7 @@ def validation_dict(v: Any, args: argparse.Namespace | None = None) -> dict[str,
 
 VALIDATION_COLUMNS = ("table", "band", "wavelength_m", "rms_run_um", "rms_ref_um", "diff_um",
                       "allowed_um", "ok", "ptp_run_um", "ptp_ref_um", "coherence",
-                      "level_run_db", "level_ref_db", "diff_db")
+                      "level_run_db", "level_ref_db", "diff_db", "support_excess_db")
 
 
 def write_validation_csv(path: str | Path, v: Any) -> None:
