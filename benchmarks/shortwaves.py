@@ -9,9 +9,10 @@ Prints
   diameter, load) does to |H_ÿ| there (the run's dynamic load moves the contact
   stiffness by F^(1/3): a ±30 % load swing is ±9 % of k_H);
 - end to end: 1/3-octave level error (measured − simulated rail, EN 15610 Method A,
-  1 m segments) per band and speed, with the simulator's linear tier (continuous beam:
-  the chain's own losses) and its independent tier (discrete supports, non-linear
-  Hertz), each with linear and band-limited resampling.
+  1 m segments) per band and speed, with the simulator's linear tier (continuous beam,
+  inverted as continuous: the chain's own losses) and its independent tier (discrete
+  supports, non-linear Hertz), with linear and band-limited resampling and with the
+  continuous and the discrete-support inverse.
 Usage: ``python benchmarks/shortwaves.py [--no-runs]``.
 """
 
@@ -92,22 +93,29 @@ def stages(cfg: RunConfig) -> None:
 
 
 def end_to_end(length_m: float) -> None:
-    linear = PipelineSettings(resampling="linear")
-    sinc = PipelineSettings()
+    """The linear tier (continuous beam) with the matching continuous inverse: the chain's
+    own losses; the independent tier (discrete supports) with both inverses."""
+    cases = (
+        ("linear", "linear interp.", PipelineSettings(resampling="linear", supports="continuous")),
+        ("linear", "windowed sinc", PipelineSettings(supports="continuous")),
+        ("independent", "linear interp.", PipelineSettings(resampling="linear")),
+        ("independent", "windowed sinc", PipelineSettings(supports="continuous")),
+        ("independent", "windowed sinc", PipelineSettings()),
+    )
     header = None
-    for physics in ("linear", "independent"):
-        for kmh in (30.0, 60.0, 80.0, 120.0):
-            for name, s in (("linear interp.", linear), ("windowed sinc", sinc)):
-                run = simulate_and_measure(kmh, length_m, settings=s, physics=physics)
-                lam, meas, rail = levels(run)
-                if header is None:
-                    header = "".join(f"{x * 1e3:7.1f}" for x in lam)
-                    print(f"\nlevel error, dB (measured − rail), band centre mm:\n"
-                          f"  {'tier':12s} {'km/h':>4s} {'resampling':15s}{header}"
-                          "   RMS err % 10–30/30–100/100–300 mm")
-                rms = "/".join(f"{e * 100:+.1f}" for e in rms_errors(run))
-                print(f"  {physics:12s} {kmh:4.0f} {name:15s}"
-                      + "".join(f"{d:+7.2f}" for d in meas - rail) + f"   {rms}")
+    for kmh in (30.0, 60.0, 80.0, 120.0):
+        for physics, name, s in cases:
+            run = simulate_and_measure(kmh, length_m, settings=s, physics=physics)
+            lam, meas, rail = levels(run)
+            if header is None:
+                header = "".join(f"{x * 1e3:7.1f}" for x in lam)
+                print(f"\nlevel error, dB (measured − rail; the support modulation excess "
+                      f"taken out with discrete supports), band centre mm:\n"
+                      f"  {'tier':12s} {'km/h':>4s} {'resampling':15s}{'supports':11s}{header}"
+                      "   RMS err % 10–30/30–100/100–300 mm")
+            rms = "/".join(f"{e * 100:+.1f}" for e in rms_errors(run))
+            print(f"  {physics:12s} {kmh:4.0f} {name:15s}{s.supports:11s}"
+                  + "".join(f"{d:+7.2f}" for d in meas - rail) + f"   {rms}")
 
 
 def main() -> None:

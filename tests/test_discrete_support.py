@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from corrmeas.dynamics.beam import point_receptance
 from corrmeas.dynamics.discrete import (
     BayMeanTable,
     DiscreteRail,
@@ -13,7 +14,6 @@ from corrmeas.dynamics.discrete import (
     bay_mean_transfer,
     support_table,
 )
-from corrmeas.dynamics.beam import point_receptance
 from corrmeas.dynamics.presets import load_track
 from corrmeas.dynamics.transfer import axlebox_transfer
 from corrmeas.errors import ConfigError, PhysicsInputError

@@ -17,12 +17,12 @@ import pytest
 
 from corrmeas.analysis.profile import Profile
 from corrmeas.cli import main
+from corrmeas.dynamics.discrete import support_table
 from corrmeas.errors import ConfigError, LogFormatError
 from corrmeas.offline import replay
 from corrmeas.reporting.inputs import read_profiles
 from corrmeas.runs.refalign import increasing
 from corrmeas.runs.trends import TrendSettings, align
-from corrmeas.dynamics.discrete import support_table
 from corrmeas.runs.validate import validate
 from corrmeas.sinks.profile import read_roughness_label
 from corrmeas.sources.files import open_recording

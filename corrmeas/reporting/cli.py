@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from corrmeas.argtypes import non_negative, positive
 from corrmeas.errors import EXIT_OK, ConfigError
@@ -111,10 +112,8 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
             levels = dataclasses.replace(levels, level_db=np.where(gone, np.nan,
                                                                    levels.level_db))
         # the sleeper-passing modulation the run's label states: out of every level
-        speed = median_speed_ms(prof.speed_ms, prof.usable)
-        excess = (support.band_excess_db(levels.wavelength_m, speed)
-                  if support is not None and speed else np.zeros(levels.level_db.size))
-        levels = dataclasses.replace(levels, level_db=levels.level_db - excess)
+        levels, excess = without_support(levels, prof, support)
+        speed = median_speed_ms(prof.speed_ms, prof.usable) or 0.0
         ex = exceedance(levels)
         if label:
             out.write(f"shows: {label.get('shows')} ({label.get('meaning')})\n")
@@ -155,7 +154,7 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
             verdict = "above" if m > 0 else "below"
             out.write(f"max exceedance {m:+.1f} dB at {where}: {verdict} the ISO 3095 limit\n")
         if args.section_m:
-            out.write(_sections_table(prof, args.section_m, args.segment_m))
+            out.write(_sections_table(prof, args.section_m, args.segment_m, support))
         csv_levels.append((c, levels, excess))
     if args.csv:
         if len(csv_levels) == 1:
@@ -185,7 +184,21 @@ def chainage_slice(prof: Any, from_m: float | None, to_m: float | None) -> Any:
     return prof.slice(i0, i1) if i1 - i0 >= 2 else None
 
 
-def _sections_table(prof: Any, section_m: float, segment_m: float) -> str:
+def without_support(levels: Any, prof: Any, support: Any) -> tuple[Any, NDArray[np.float64]]:
+    """``levels`` with the sleeper-passing modulation excess of ``support`` (a
+    :class:`~corrmeas.dynamics.discrete.BayMeanTable`, or None) taken out at the profile's
+    median speed, and that excess per band (dB; zeros where nothing was taken out)."""
+    from corrmeas.dynamics.discrete import median_speed_ms
+
+    speed = median_speed_ms(prof.speed_ms, prof.usable)
+    if support is None or not speed:
+        return levels, np.zeros(levels.level_db.size)
+    excess = support.band_excess_db(levels.wavelength_m, speed)
+    return dataclasses.replace(levels, level_db=levels.level_db - excess), excess
+
+
+def _sections_table(prof: Any, section_m: float, segment_m: float, support: Any = None
+                    ) -> str:
     """Per section of ``section_m`` of chainage (aligned on its multiples): the analysed
     length and the largest exceedance of the ISO 3095 limit, at which wavelength."""
     from corrmeas.standards.en15610 import roughness_spectrum
@@ -202,6 +215,7 @@ def _sections_table(prof: Any, section_m: float, segment_m: float) -> str:
             try:
                 levels, _ = roughness_spectrum(piece.height_m, piece.dx_m, valid=piece.usable,
                                                segment_m=segment_m)
+                levels, _ = without_support(levels, piece, support)
                 ex = exceedance(levels)
                 m = ex.max_exceedance_db
                 at = (f"{ex.nominal_wavelength_m[int(np.nanargmax(ex.exceedance_db))] * 1e3:g}"
@@ -445,12 +459,15 @@ def _write_html(
     acceptance: list[Any],
     decision: Any,
 ) -> None:
+    from corrmeas.dynamics.discrete import support_table
     from corrmeas.reporting.html import ReportContent, SpectrumEntry, write_html
+    from corrmeas.sinks.profile import read_roughness_label
     from corrmeas.standards.defects import DipInput, ImpactVehicle, assess_dips
     from corrmeas.standards.en15610 import roughness_spectrum
 
     notes: list[str] = []  # the odometry warning is the page's banner (html.odometry_status)
     spectra = []
+    support = support_table(read_roughness_label(profile_path) if profile_path else None)
     for c in chans:
         p = c.profile
         try:
@@ -459,6 +476,12 @@ def _write_html(
         except ConfigError as err:
             notes.append(f"{c.label}: no roughness spectrum ({err})")
             continue
+        levels, excess = without_support(levels, p, support)
+        if (excess > 0.3).any():
+            worst = int(np.argmax(excess))
+            notes.append(f"{c.label}: the sleepers' passing modulation taken out of the "
+                         f"1/3-octave levels (up to {excess[worst]:.1f} dB, at "
+                         f"{levels.nominal_wavelength_m[worst] * 1e3:g} mm)")
         spectra.append(SpectrumEntry(c.label, levels, len(spikes.spikes)))
     vehicle = ImpactVehicle()
     run_toml = (report.run.get("config_toml") if report is not None else None) or ""

@@ -104,7 +104,6 @@ def _run_profile(args: argparse.Namespace) -> tuple[Any, str, str | None, Any]:
         roughness = result.report.get("roughness", {})
     else:
         from corrmeas.runs.compare import load_run
-
         from corrmeas.sinks.profile import read_roughness_label
 
         r = load_run(args.run)
