@@ -52,7 +52,10 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     check_outputs(((args.csv, "--csv"), (args.plot, "--plot")), args.overwrite)
     track = load_track(args.track)
     f = np.geomspace(args.f_min, args.f_max, args.points)
-    t = axlebox_transfer(f, track.rail(args.rail), args.unsprung_mass, args.k_hertz)
+    if args.rail == "discrete":
+        t = _discrete_transfer(track, f, args.unsprung_mass, args.k_hertz)
+    else:
+        t = axlebox_transfer(f, track.rail(args.rail), args.unsprung_mass, args.k_hertz)
     if args.csv:
         transfer_table.write_csv(Path(args.csv), t)
     else:
@@ -66,6 +69,20 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         )
         plot_transfer(Path(args.plot), t, title)
     return EXIT_OK
+
+
+def _discrete_transfer(track: Any, f: Any, M_w: float, k_H: float) -> Any:
+    """H_ÿ of the wheel's mean over a sleeper bay, as an AxleboxTransfer (the rail term the
+    bay mean's equivalent)."""
+    from corrmeas.dynamics.discrete import DiscreteRail, bay_mean_transfer
+    from corrmeas.dynamics.transfer import AxleboxTransfer, axlebox_transfer
+
+    if track.sleeper_spacing_m is None:
+        raise ConfigError(f"--rail discrete: track {track.name!r} has no sleeper_spacing_m "
+                          "(continuously supported); use --rail double")
+    cont = axlebox_transfer(f, track.double, M_w, k_H)
+    mean = bay_mean_transfer(f, DiscreteRail(track.double, track.sleeper_spacing_m), M_w, k_H)
+    return AxleboxTransfer(f_hz=cont.f_hz, wheel=cont.wheel, rail=mean.rail, hertz=cont.hertz)
 
 
 def _cmd_hammer(args: argparse.Namespace) -> int:
@@ -395,7 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
         "itself, in m per (m/s²), at log-spaced frequencies.",
     )
     t.add_argument("--track", default="seed-ballasted", help="preset name or track TOML file")
-    t.add_argument("--rail", choices=("double", "single"), default="double", help="rail model")
+    t.add_argument("--rail", choices=("double", "single", "discrete"), default="double",
+                   help="rail model: the double or single beam, or the double beam's "
+                        "parameters on the track's sleepers (the wheel's mean over a bay)")
     t.add_argument("--f-min", type=positive_float("--f-min"), default=1.0, help="Hz (1)")
     t.add_argument("--f-max", type=positive_float("--f-max"), default=3000.0, help="Hz (3000)")
     t.add_argument("--points", type=int, default=200, help="number of frequencies (200)")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from corrmeas.cli import main
+from corrmeas.dynamics.discrete import DiscreteRail, bay_mean_transfer
 from corrmeas.dynamics.presets import load_track
 from corrmeas.dynamics.transfer import axlebox_transfer
 
@@ -40,6 +41,24 @@ def test_single_beam_option_changes_rail_column(tmp_path):
     assert not np.allclose(ra, rb, rtol=0.01)
 
 
+def test_discrete_rail_option_is_the_bay_mean(tmp_path):
+    """--rail discrete: the wheel's mean over a sleeper bay; the double beam away from the
+    pinned–pinned region, the bay mean's own values in it."""
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    args = ["transfer", "--f-min", "100", "--f-max", "2000", "--points", "60"]
+    assert main([*args, "--csv", str(a)]) == 0
+    assert main([*args, "--rail", "discrete", "--csv", str(b)]) == 0
+    da, db = (np.loadtxt(x, delimiter=",", skiprows=1) for x in (a, b))
+    f = db[:, 0]
+    mean = bay_mean_transfer(f, DiscreteRail(load_track("seed-ballasted").double, 0.6),
+                             350.0, 1.4e9)
+    np.testing.assert_allclose(db[:, 4], np.abs(mean.total), rtol=1e-12)
+    low = f < 500
+    assert np.abs(20 * np.log10(db[low, 4] / da[low, 4])).max() < 0.15
+    near = (f > 1100) & (f < 1500)
+    assert np.abs(20 * np.log10(db[near, 4] / da[near, 4])).max() > 1.0
+
+
 def test_prints_table_without_csv(capsys):
     assert main(["transfer", "--points", "3"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
@@ -69,6 +88,7 @@ def _run(*args):
         (["transfer", "--track", "no-such-preset"], "no-such-preset"),
         (["transfer", "--points", "1"], "--points"),
         (["transfer", "--unsprung-mass", "0"], "--unsprung-mass"),
+        (["transfer", "--rail", "discrete", "--track", "embedded-rail"], "sleeper_spacing_m"),
     ],
 )
 def test_bad_arguments_one_line_exit_2(args, named):
