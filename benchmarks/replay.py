@@ -14,6 +14,8 @@ Prints:
   (target: within 10 %, and under 1 GB);
 - with ``--wheels-ab``, what taking each wheel's profile out costs (as ``--resampling-ab``,
   with the wheel stage on and off; target <= 1.10);
+- with ``--supports-ab``, what inverting the discrete supports' bay mean costs against the
+  continuous double beam (as ``--resampling-ab``; target <= 1.10);
 - with ``--resampling-ab``, what the band-limited time → distance resampling costs: the
   whole replay (reading, decoding, geometry, analysis, .rrd and report) in this process,
   alternately with linear interpolation and with the windowed sinc (``--rounds``, 3),
@@ -313,6 +315,23 @@ def wheels_ab(path: Path, folder: Path, rounds: int = 3) -> None:
     print(_ab_line("the wheels taken out vs not", cpu, "without", "with", 1.10))
 
 
+def supports_ab(path: Path, folder: Path, rounds: int = 3) -> None:
+    """The replay inverting the continuous double beam and the discrete supports' bay mean,
+    alternately (the bay mean's table is computed anew in every round, as in a fresh
+    process)."""
+    from corrmeas.dynamics import discrete
+    from corrmeas.pipeline import PipelineSettings
+
+    class _Fresh(dict):  # type: ignore[type-arg]
+        def __contains__(self, key: object) -> bool:
+            return False  # every Session computes its table, as a fresh process would
+
+    discrete._TABLES = _Fresh()  # type: ignore[assignment]
+    cpu = settings_ab(path, folder, {"continuous": PipelineSettings(supports="continuous"),
+                                     "discrete": PipelineSettings(supports="discrete")}, rounds)
+    print(_ab_line("discrete supports vs continuous beam", cpu, "continuous", "discrete", 1.10))
+
+
 def path_minutes(path: Path) -> float:
     return float(path.stem.split("-")[1].removesuffix("min"))
 
@@ -326,6 +345,8 @@ def main() -> None:
                     help="only the cost of the band-limited resampling (CPU time, in-process)")
     ap.add_argument("--wheels-ab", action="store_true",
                     help="only the cost of taking the wheels out (CPU time, in-process)")
+    ap.add_argument("--supports-ab", action="store_true",
+                    help="only the cost of inverting the discrete supports (CPU time)")
     ap.add_argument("--rounds", type=int, default=3, help="--*-ab: rounds of each")
     ap.add_argument("--runs", type=int, default=2,
                     help="replays timed, each in a fresh process (the best is the figure)")
@@ -338,6 +359,9 @@ def main() -> None:
             return
         if args.wheels_ab:
             wheels_ab(path, folder, args.rounds)
+            return
+        if args.supports_ab:
+            supports_ab(path, folder, args.rounds)
             return
         # several fresh processes: the first, right after the simulation wrote the run,
         # has measured up to 20 % slower than the next ones on this machine
