@@ -60,6 +60,7 @@ kind = "cruise"
 distance_m = {length}
 [rail.left.roughness]
 spectrum = "iso3095"
+offset_db = {offset}
 [sensor]
 noise_rms_ms2 = 0.05
 """
@@ -80,19 +81,44 @@ class Run:
 
 
 def scenario_text(speed_kmh: float, length_m: float, seed: int = 5, contact: str = "",
-                  physics: str = "independent") -> str:
+                  physics: str = "independent", extra: str = "",
+                  roughness_db: float = 0.0) -> str:
+    """The scenario; ``extra`` is appended (e.g. a ``[[rail.left.corrugation]]``), the
+    ISO 3095 roughness moved by ``roughness_db``."""
     return TEMPLATE.format(start=START, seed=seed, length=length_m, speed=speed_kmh,
-                           contact=contact, physics=physics)
+                           contact=contact, physics=physics, offset=roughness_db) + extra
+
+
+def line_text(wavelength_m: float, ptp_m: float = 20e-6) -> str:
+    """A corrugation line over 1000–1060 m."""
+    return (f"[[rail.left.corrugation]]\nstart_m = {START}\n"
+            f"end_m = {START + 60.0}\nwavelength_m = {wavelength_m:.7f}\nptp_m = {ptp_m}\n"
+            "taper_m = 0.1\n")
+
+
+def line_amplitude_db(run: Run, wavelength_m: float) -> float:
+    """The line's amplitude in the reconstruction against the rail's (lock-in over
+    1008–1052 m: the part coherent with the rail), dB."""
+    ok = np.isfinite(run.measured_m)
+    x = run.chainage_m[ok]
+    sel = (x > START + 8.0) & (x < START + 52.0)
+    a = np.column_stack([np.sin(2 * np.pi * x[sel] / wavelength_m),
+                         np.cos(2 * np.pi * x[sel] / wavelength_m)])
+    cm = np.linalg.lstsq(a, run.measured_m[ok][sel], rcond=None)[0]
+    cr = np.linalg.lstsq(a, run.rail_m[ok][sel], rcond=None)[0]
+    return float(20 * np.log10(np.hypot(*cm) / np.hypot(*cr)))
 
 
 def simulate_and_measure(speed_kmh: float, length_m: float = 40.0, seed: int = 5,
                          contact: str = "", settings: PipelineSettings | None = None,
-                         block: int = 16384, physics: str = "independent") -> Run:
+                         block: int = 16384, physics: str = "independent",
+                         extra: str = "", roughness_db: float = 0.0) -> Run:
     """Simulate the run (the independent tier unless told) and reconstruct channel 0.
 
     ``physics="linear"`` (the simulator's linear tier, continuous beam) only serves to
     separate the chain's own losses from the track-model error (discrete supports)."""
-    sc = parse_scenario(scenario_text(speed_kmh, length_m, seed, contact, physics),
+    sc = parse_scenario(scenario_text(speed_kmh, length_m, seed, contact, physics, extra,
+                                      roughness_db),
                         where=f"short-wave run {speed_kmh} km/h")
     sim = Simulation(sc, physics=physics)  # type: ignore[arg-type]
     pl = Pipeline(sc.config, settings)

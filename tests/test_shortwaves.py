@@ -11,7 +11,15 @@ import pytest
 
 from corrmeas.dsp.contact import ContactPatch
 from corrmeas.pipeline import PipelineSettings
-from tests.shortwaves import excess, judged, levels, rms_errors, simulate_and_measure
+from tests.shortwaves import (
+    excess,
+    judged,
+    levels,
+    line_amplitude_db,
+    line_text,
+    rms_errors,
+    simulate_and_measure,
+)
 
 PATCH = 'contact_patch = "hertz"'  # the simulator's own patch: a = √(R·δ) = 6.0 mm
 RAIL = PipelineSettings(roughness="rail")
@@ -115,3 +123,22 @@ def test_roughness_command_marks_the_bands_the_patch_hides(tmp_path, capsys):
     assert "not resolvable" in rows["10"]
     assert "not resolvable" not in rows["16"]
     assert "13.9 mm" in text
+
+
+@pytest.mark.parametrize(("hz", "tol_db"), [(1100.0, 0.15), (1550.0, 0.15), (1250.0, 2.0)])
+def test_corrugation_line_amplitude_on_sleepers_at_120_kmh(hz, tol_db):
+    """A 20 µm corrugation line on the sleepered rail: off the pinned–pinned peak the bay
+    mean gives its amplitude (the part coherent with the rail) within 0.15 dB where the
+    continuous beam is 0.4–0.6 dB off at 1.55 kHz; at the peak (1.25 kHz) the quasi-static
+    bay mean over-reads by up to 2 dB — the wheel's travel during the rail's decay
+    (Doppler, f_pp ± v/2d) is not in it (docs/dynamics.md)."""
+    lam = 120.0 / 3.6 / hz
+    run = simulate_and_measure(120.0, 60.0, extra=line_text(lam), roughness_db=-30.0)
+    err = line_amplitude_db(run, lam)
+    assert abs(err) < tol_db
+    if hz == 1250.0:
+        assert err > 0.5  # the limit as documented: reads high at the peak
+    if hz == 1550.0:
+        cont = simulate_and_measure(120.0, 60.0, extra=line_text(lam), roughness_db=-30.0,
+                                    settings=PipelineSettings(supports="continuous"))
+        assert line_amplitude_db(cont, lam) > 0.4
