@@ -80,7 +80,8 @@ def main() -> None:
         from tests.shortwaves import table as shortwave_table
 
         print("corrected rail − simulated rail, dB, by 1/3-octave band (mm); n.r. = not "
-              "resolvable at the patch; * = discrete-support region (a track-model error)")
+              "resolvable at the patch; * = more than 0.3 dB of sleeper-passing modulation taken "
+              "out (the pinned–pinned region)")
         print(shortwave_table())
         print(f"({time.perf_counter() - t0:.0f} s)")
         return
