@@ -342,6 +342,7 @@ def test_fuzz_ten_thousand_damaged_inputs(tmp_path):
     old = signal.signal(signal.SIGALRM, watchdog)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t_start = time.monotonic()
+    cpu_start = time.process_time()
 
     def attempt(what: str, fn, keep: Path | None = None) -> None:
         """Run one input; a crash or hang is listed (and its input file kept)."""
@@ -438,14 +439,18 @@ def test_fuzz_ten_thousand_damaged_inputs(tmp_path):
             p.unlink()
         work.rmdir()
     elapsed = time.monotonic() - t_start
+    cpu = time.process_time() - cpu_start
     grown_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024
     total = sum(stats.values())
-    print(f"fuzz: {total} inputs {stats} in {elapsed:.1f} s, slowest {slowest * 1e3:.0f} ms, "
+    print(f"fuzz: {total} inputs {stats} in {elapsed:.1f} s ({cpu:.1f} s of CPU), slowest "
+          f"{slowest * 1e3:.0f} ms, "
           f"peak memory +{grown_mib:.0f} MiB")
     assert total >= 10_000 * min(scale, 1.0)
     assert crashes == []
     assert grown_mib < 512
-    assert elapsed < 120 * max(scale, 1.0)
+    # nothing spins: the CPU time, not the wall time a loaded machine stretches (158 s of
+    # wall for ~60 s of CPU at load 9)
+    assert cpu < 120 * max(scale, 1.0)
 
 
 
