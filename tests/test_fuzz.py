@@ -449,7 +449,7 @@ def test_fuzz_ten_thousand_damaged_inputs(tmp_path):
     assert crashes == []
     assert grown_mib < 512
     # nothing spins: the CPU time, not the wall time a loaded machine stretches (158 s of
-    # wall for ~60 s of CPU at load 9)
+    # wall at load 9 against the 120 s bound)
     assert cpu < 120 * max(scale, 1.0)
 
 
