@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from corrmeas.argtypes import non_negative, positive
 from corrmeas.errors import EXIT_OK, ConfigError
@@ -75,6 +76,7 @@ def _select(channels: list[Any], channel: int | None, path: str) -> list[Any]:
 
 def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
     """Run ``corrmeas roughness``."""
+    from corrmeas.dynamics.discrete import median_speed_ms, support_table
     from corrmeas.reporting.inputs import read_profiles
     from corrmeas.sinks.profile import read_roughness_label
     from corrmeas.standards.en15610 import MIN_LINES_PER_BAND, roughness_spectrum
@@ -84,12 +86,16 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
     check_outputs(((args.csv, "--csv"),), args.overwrite)
     chans = _select(read_profiles(args.profile), args.channel, args.profile)
     label = read_roughness_label(Path(args.profile))
+    support = support_table(label)
+    sup_label = label.get("support_modulation") or {}
+    assert isinstance(sup_label, dict)
+    threshold = float(sup_label.get("threshold_db", 0.3))
     limit = label.get("not_resolvable_below_m")
     limit_m = float(limit) if isinstance(limit, int | float) else 0.0
     if args.from_m is not None and args.to_m is not None and args.to_m <= args.from_m:
         raise ConfigError(f"--to-m ({args.to_m:g}) must be greater than --from-m "
                           f"({args.from_m:g})")
-    csv_levels: list[tuple[Any, Any]] = []  # (channel, levels) for --csv
+    csv_levels: list[tuple[Any, Any, Any]] = []  # (channel, levels, excess) for --csv
     for c in chans:
         prof = chainage_slice(c.profile, args.from_m, args.to_m)
         if prof is None:
@@ -105,6 +111,9 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
         if gone.any():
             levels = dataclasses.replace(levels, level_db=np.where(gone, np.nan,
                                                                    levels.level_db))
+        # the sleeper-passing modulation the run's label states: out of every level
+        levels, excess = without_support(levels, prof, support)
+        speed = median_speed_ms(prof.speed_ms, prof.usable) or 0.0
         ex = exceedance(levels)
         if label:
             out.write(f"shows: {label.get('shows')} ({label.get('meaning')})\n")
@@ -121,12 +130,19 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
                           "this patch\n")
                 continue
             coarse = " *" if levels.coarse[i] else ""
+            if excess[i] > threshold:
+                coarse += f"  support-modulated: {excess[i]:.1f} dB taken out"
             out.write(f"{ex.nominal_wavelength_m[i] * 1e3:>13g} {_f(ex.level_db[i], '9.1f')} "
                       f"{_f(ex.limit_db[i], '10.1f')} {_f(ex.exceedance_db[i], '+9.1f')}"
                       f"{coarse}\n")
         if levels.coarse.any():
             out.write(f"  * fewer than {MIN_LINES_PER_BAND:g} DFT lines in the band: level "
                       "biased low and leaking into neighbours; use a longer --segment-m\n")
+        if (excess > threshold).any():
+            out.write(f"  support-modulated: at {speed * 3.6:.0f} km/h the sleepers' passing "
+                      f"(pinned–pinned {sup_label.get('pinned_pinned_hz')} Hz) adds rail "
+                      "waves of other lengths to these bands; the excess the track model "
+                      "gives is taken out\n")
         if gone.any():
             out.write(f"  not resolvable: the bands reaching below {limit_m * 1e3:.1f} mm, "
                       f"where the contact patch attenuates by more than "
@@ -138,11 +154,11 @@ def roughness_main(args: argparse.Namespace, out: TextIO | None = None) -> int:
             verdict = "above" if m > 0 else "below"
             out.write(f"max exceedance {m:+.1f} dB at {where}: {verdict} the ISO 3095 limit\n")
         if args.section_m:
-            out.write(_sections_table(prof, args.section_m, args.segment_m))
-        csv_levels.append((c, levels))
+            out.write(_sections_table(prof, args.section_m, args.segment_m, support))
+        csv_levels.append((c, levels, excess))
     if args.csv:
         if len(csv_levels) == 1:
-            write_roughness_csv(args.csv, csv_levels[0][1])
+            write_roughness_csv(args.csv, csv_levels[0][1], csv_levels[0][2])
         else:
             write_roughness_csv_channels(args.csv, csv_levels)
         out.write(f"wrote {args.csv}\n")
@@ -168,7 +184,21 @@ def chainage_slice(prof: Any, from_m: float | None, to_m: float | None) -> Any:
     return prof.slice(i0, i1) if i1 - i0 >= 2 else None
 
 
-def _sections_table(prof: Any, section_m: float, segment_m: float) -> str:
+def without_support(levels: Any, prof: Any, support: Any) -> tuple[Any, NDArray[np.float64]]:
+    """``levels`` with the sleeper-passing modulation excess of ``support`` (a
+    :class:`~corrmeas.dynamics.discrete.BayMeanTable`, or None) taken out at the profile's
+    median speed, and that excess per band (dB; zeros where nothing was taken out)."""
+    from corrmeas.dynamics.discrete import median_speed_ms
+
+    speed = median_speed_ms(prof.speed_ms, prof.usable)
+    if support is None or not speed:
+        return levels, np.zeros(levels.level_db.size)
+    excess = support.band_excess_db(levels.wavelength_m, speed)
+    return dataclasses.replace(levels, level_db=levels.level_db - excess), excess
+
+
+def _sections_table(prof: Any, section_m: float, segment_m: float, support: Any = None
+                    ) -> str:
     """Per section of ``section_m`` of chainage (aligned on its multiples): the analysed
     length and the largest exceedance of the ISO 3095 limit, at which wavelength."""
     from corrmeas.standards.en15610 import roughness_spectrum
@@ -185,6 +215,7 @@ def _sections_table(prof: Any, section_m: float, segment_m: float) -> str:
             try:
                 levels, _ = roughness_spectrum(piece.height_m, piece.dx_m, valid=piece.usable,
                                                segment_m=segment_m)
+                levels, _ = without_support(levels, piece, support)
                 ex = exceedance(levels)
                 m = ex.max_exceedance_db
                 at = (f"{ex.nominal_wavelength_m[int(np.nanargmax(ex.exceedance_db))] * 1e3:g}"
@@ -205,12 +236,14 @@ def _f(v: float, spec: str) -> str:
 #: The columns of ``corrmeas roughness --csv`` (one channel); several channels add
 #: ``channel,rail`` in front (:func:`write_roughness_csv_channels`).
 ROUGHNESS_CSV_COLUMNS: tuple[str, ...] = ("wavelength_m", "level_db", "limit_db",
-                                          "exceedance_db")
+                                          "exceedance_db", "support_excess_db")
 
 
-def write_roughness_csv(path: str | Path, levels: Any) -> None:
-    """``wavelength_m,level_db,limit_db,exceedance_db``, one row per band (longest first);
-    limit and exceedance empty outside the ISO 3095 range, level empty if zero power."""
+def write_roughness_csv(path: str | Path, levels: Any, excess: Any = None) -> None:
+    """``wavelength_m,level_db,limit_db,exceedance_db,support_excess_db``, one row per band
+    (longest first); limit and exceedance empty outside the ISO 3095 range, level empty if
+    zero power; ``support_excess_db`` the sleeper-passing modulation taken out of the
+    level (0 on continuous support)."""
     import csv
 
     from corrmeas.standards.iso3095 import exceedance
@@ -219,16 +252,19 @@ def write_roughness_csv(path: str | Path, levels: Any) -> None:
     with Path(path).open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(list(ROUGHNESS_CSV_COLUMNS))
+        e = np.zeros(ex.nominal_wavelength_m.size) if excess is None else excess
         for i in range(ex.nominal_wavelength_m.size):
             w.writerow([
                 f"{ex.nominal_wavelength_m[i]:g}",
                 _cell(ex.level_db[i]),
                 _cell(ex.limit_db[i]),
                 _cell(ex.exceedance_db[i]),
+                _cell(e[i]),
             ])
 
 
-def write_roughness_csv_channels(path: str | Path, per_channel: list[tuple[Any, Any]]) -> None:
+def write_roughness_csv_channels(path: str | Path, per_channel: list[tuple[Any, Any, Any]]
+                                 ) -> None:
     """Several channels in one file: ``channel,rail,`` and the columns of
     :func:`write_roughness_csv`, one row set per channel (in channel order, each longest
     band first) — a long table a spreadsheet filters or pivots by channel."""
@@ -239,13 +275,13 @@ def write_roughness_csv_channels(path: str | Path, per_channel: list[tuple[Any, 
     with Path(path).open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(["channel", "rail", *ROUGHNESS_CSV_COLUMNS])
-        for chan, levels in per_channel:
+        for chan, levels, excess in per_channel:
             ex = exceedance(levels)
             ch = "" if chan.channel is None else str(chan.channel)
             for i in range(ex.nominal_wavelength_m.size):
                 w.writerow([ch, chan.rail or "", f"{ex.nominal_wavelength_m[i]:g}",
                             _cell(ex.level_db[i]), _cell(ex.limit_db[i]),
-                            _cell(ex.exceedance_db[i])])
+                            _cell(ex.exceedance_db[i]), _cell(excess[i])])
 
 
 def _cell(v: float) -> str:
@@ -423,12 +459,15 @@ def _write_html(
     acceptance: list[Any],
     decision: Any,
 ) -> None:
+    from corrmeas.dynamics.discrete import support_table
     from corrmeas.reporting.html import ReportContent, SpectrumEntry, write_html
+    from corrmeas.sinks.profile import read_roughness_label
     from corrmeas.standards.defects import DipInput, ImpactVehicle, assess_dips
     from corrmeas.standards.en15610 import roughness_spectrum
 
     notes: list[str] = []  # the odometry warning is the page's banner (html.odometry_status)
     spectra = []
+    support = support_table(read_roughness_label(profile_path) if profile_path else None)
     for c in chans:
         p = c.profile
         try:
@@ -437,6 +476,12 @@ def _write_html(
         except ConfigError as err:
             notes.append(f"{c.label}: no roughness spectrum ({err})")
             continue
+        levels, excess = without_support(levels, p, support)
+        if (excess > 0.3).any():
+            worst = int(np.argmax(excess))
+            notes.append(f"{c.label}: the sleepers' passing modulation taken out of the "
+                         f"1/3-octave levels (up to {excess[worst]:.1f} dB, at "
+                         f"{levels.nominal_wavelength_m[worst] * 1e3:g} mm)")
         spectra.append(SpectrumEntry(c.label, levels, len(spikes.spikes)))
     vehicle = ImpactVehicle()
     run_toml = (report.run.get("config_toml") if report is not None else None) or ""
