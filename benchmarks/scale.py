@@ -36,6 +36,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 LOGS = ("tram-urban", "mainline-fast")
@@ -155,7 +156,7 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
     lead-out share, the serial fraction, and the speed-up they project for 8 and 16
     workers."""
     from corrmeas.offline import configuration, replay
-    from corrmeas.parallel import replay_split
+    from corrmeas.parallel import peak_rss_mb, replay_split
     from corrmeas.session import Outputs
     from corrmeas.sinks.rerun_sink import RerunTarget
     from corrmeas.sources.files import open_recording
@@ -193,11 +194,16 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
           f"{r.serial_s:.1f} | serial fraction {serial_frac:.1%} | {after} |")
     print("| of which: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.phases_s.items())
           + " | | | |")
-    print("\n| segment | wall s | CPU s | lead-in | lead-out |")
-    print("| ---: | ---: | ---: | ---: | ---: |")
+    print("\n| segment | wall s | CPU s | lead-in | lead-out | redone | worker | worker peak RSS MB |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for s in segs:
         print(f"| {s.index} | {s.wall_s:.1f} | {s.cpu_s:.1f} | {s.lead_wall_s / s.wall_s:.0%} | "
-              f"{s.out_wall_s / s.wall_s:.0%} |")
+              f"{s.out_wall_s / s.wall_s:.0%} | {s.retries} | {s.pid} | {s.peak_rss_mb:.0f} |")
+    peaks: dict[int, float] = {}
+    for s in segs:
+        peaks[s.pid] = max(peaks.get(s.pid, 0.0), s.peak_rss_mb)
+    print(f"peak RSS per worker process: {', '.join(f'{v:.0f}' for v in peaks.values())} MB "
+          f"(the parent's: {peak_rss_mb():.0f} MB, after the serial replay too)")
     # Amdahl with the lead overhead: the serial part stays, the parallel part is the
     # serial replay's work less that, made 1/own longer and shared by N workers. "own" from
     # the workers' wall time before/after their segment; or, less sensitive to a loaded
@@ -211,6 +217,42 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
     for n in (2, 8, 16):
         print(f"| {n} | {1.0 / (f + (1.0 - f) / (n * own)):.2f}x | "
               f"{1.0 / (f + (1.0 - f) / (n * cpu_own)):.2f}x |")
+    print("(this formula keeps this run's segments and their lead shares for every N: it "
+          "assumes a run long enough for N segments of this length at a time)")
+    project(segs, t_serial, r.serial_s, float(rec.duration_s or 0.0), r.phases_s)
+
+
+def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float,
+            phases: dict[str, float]) -> None:
+    """The speed-up projected for N idle workers on runs of several lengths, each cut as
+    ``replay --workers N`` cuts it (:func:`corrmeas.parallel.balanced`: segments of at
+    most 240 s, a multiple of N): the owned work per second of run, the mean lead-in and
+    lead-out per segment (s of a worker) and the serial part (the latch pass per second
+    of run, the rest per run) measured here; a round of N segments takes the longest
+    segment's time (a lead-in and a lead-out)."""
+    from corrmeas.parallel import SEGMENT_S, balanced
+
+    own = sum(s.wall_s - s.lead_wall_s - s.out_wall_s for s in segs) / duration_s
+    ins = [s.lead_wall_s for s in segs if s.index > 0]
+    outs = [s.out_wall_s for s in segs if s.index < len(segs) - 1]
+    lead_in_s = sum(ins) / max(len(ins), 1)
+    lead_out_s = sum(outs) / max(len(outs), 1)
+    latch = phases.get("latch pass", 0.0) / duration_s
+    fixed = max(serial_s - phases.get("latch pass", 0.0), 0.0)
+    per_s = t_serial / duration_s
+    print(f"\nprojection by run length: owned work {own:.4f} s per s of run, lead-in "
+          f"{lead_in_s:.2f} s and lead-out {lead_out_s:.2f} s per segment, latch pass "
+          f"{latch * 1e3:.2f} ms per s of run, {fixed:.2f} s more per run, serial replay "
+          f"{per_s:.4f} s per s of run")
+    print("| run | workers | segments | projected speed-up |\n| --- | ---: | --- | ---: |")
+    for minutes in (duration_s / 60.0, 60.0, 240.0):
+        t_run = minutes * 60.0
+        for n in (2, 8, 16):
+            seg = balanced(t_run, SEGMENT_S, n)
+            rounds = round(t_run / seg / n)
+            par = rounds * (seg * own + lead_in_s + lead_out_s)
+            speed = per_s * t_run / (latch * t_run + fixed + par)
+            print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | {speed:.2f}x |")
 
 
 def main() -> None:

@@ -85,7 +85,10 @@ class SegmentResult:
     out_wall_s: float = 0.0  # and after its end (the lead-out and the end of the run)
     #: valid wheel revolutions the lead-in lacked (a gap in it): then done again with more
     short_of: int = 0
+    retries: int = 0  # times the segment was done again from further back (short_of)
     cpu_s: float = 0.0
+    pid: int = 0  # the worker process, and its peak resident memory so far (VmHWM), MB
+    peak_rss_mb: float = 0.0
 
 
 def _slice_grid(g: DistanceGrid, a: int, b: int) -> DistanceGrid:
@@ -205,6 +208,22 @@ def _sinks(cfg: RunConfig, pipe: Pipeline, name: str, profile: Path | None,
     return out
 
 
+def _analyse_from(pipe: Pipeline, first: int) -> None:
+    """Analyse only the geometry pieces that reach grid index ``first`` (the first the
+    segment's analysis reads): the lead-in before it only settles the filters, the
+    odometer and the wheel stage, and its analysis would be thrown away. The analysis
+    then starts at the block ``first``'s piece lies in, invalid before that piece, as a
+    run's analysis does at the run's start; what the owned blocks read (from ``first``
+    on) is the run's geometry either way."""
+    plain = pipe.analyse
+
+    def analyse(ch: int, grid: DistanceGrid, into: PipelineOutput) -> None:
+        if grid.first_index + grid.values.size > first:
+            plain(ch, grid, into)
+
+    pipe.analyse = analyse  # type: ignore[method-assign]
+
+
 def _cut(batch: np.ndarray, seg: Segment) -> list[tuple[str, np.ndarray]]:
     """A batch cut at the segment's own start and end (frame time): lead-in, own, lead-out."""
     t = batch["timestamp_ns"]
@@ -220,7 +239,21 @@ def _timings(r: SegmentResult) -> SegmentResult:
     return SegmentResult(r.index, frames_in=r.frames_in, frames_decoded=r.frames_decoded,
                          profile_points=r.profile_points, wall_s=r.wall_s,
                          lead_wall_s=r.lead_wall_s, out_wall_s=r.out_wall_s, cpu_s=r.cpu_s,
-                         short_of=r.short_of)
+                         short_of=r.short_of, retries=r.retries, pid=r.pid,
+                         peak_rss_mb=r.peak_rss_mb)
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (``VmHWM`` of ``/proc/self/status``), MB; 0
+    where there is none (not Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
 
 
 def _held(pipe: Pipeline) -> int:
@@ -241,7 +274,9 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     lo_j = -_BIG if seg.own_from is None else seg.own_from
     hi_j = _BIG if seg.own_to is None else seg.own_to
     plan = Plan.make(pipe.settings.analysis, pipe.settings.dx_m, cfg.vehicle.circumference_m)
-    exact_from = lo_j - plan.block - plan.before  # the first geometry the segment reads
+    # the first geometry the segment's analysis reads: the context before the block its
+    # first owned point lies in (the blocks lie on multiples of the block, docs/scale.md)
+    exact_from = lo_j - lo_j % plan.block - plan.before
     for sep in pipe.separators.values():
         sep.count_range = (lo_j, hi_j)
         sep.settle_mark = None if seg.own_from is None else exact_from
@@ -250,6 +285,8 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     for chain in pipe.chains.values():
         chain.count_range = (-_BIG if seg.sample_from is None else seg.sample_from,
                              _BIG if seg.sample_to is None else seg.sample_to)
+    if seg.own_from is not None:
+        _analyse_from(pipe, exact_from)
     owner = _Owner(seg, cfg, pipe.settings, res)
     owner.keep_sections = rrd is not None
     sinks = _sinks(cfg, pipe, name, profile, rrd)
@@ -291,6 +328,7 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
             res.profile_points = s.points
     end = time.perf_counter()
     res.wall_s, res.cpu_s = end - t0, time.process_time() - c0
+    res.pid, res.peak_rss_mb = os.getpid(), peak_rss_mb()
     res.out_wall_s = end - res.out_wall_s if res.out_wall_s else 0.0
     return res
 
@@ -437,6 +475,7 @@ def run_segments(path: Path, cfg: RunConfig, settings: PipelineSettings | None,
                                 _part(parts, "profile", seg, profile),
                                 _part(parts, "rerun", seg, rrd), batch_frames).result()
                 tries += 1
+            r.retries = tries
             submit()
             yield r
 

@@ -181,6 +181,7 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
     in_s, in_m = lead_in(cfg, s)
     out_s, out_m = lead_out(cfg, s)
     dx = s.dx_m
+    block = Plan.make(s.analysis, dx, cfg.vehicle.circumference_m).block
     offsets = max((abs(cfg.offset_m(c.index)) for c in cfg.channels), default=0.0)
     exact = 0
     segs: list[Segment] = []
@@ -194,7 +195,11 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
             own_from = math.ceil(start_m / dx - 1e-9)
             sample_from = int(lat.sample_index[a])
             time_from = int(lat.time_ns[a])
-            by_m = max(0, int(np.searchsorted(lat.reached_m, start_m - in_m, side="right")) - 1)
+            # the lead-in's metres hold a whole analysis block before the segment: the
+            # block the segment's first owned point lies in begins only so far before it
+            need_m = in_m - (block - own_from % block) * dx
+            by_m = max(0, int(np.searchsorted(lat.reached_m, start_m - need_m,
+                                              side="right")) - 1)
             # the seconds before the metres: the geometry is the run's when they begin
             first = max(0, int(np.searchsorted(lat.time_ns, int(lat.time_ns[by_m])
                                                - round(in_s * 1e9))) - 1)
@@ -210,7 +215,10 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
             own_to = math.ceil(end_m / dx - 1e-9)
             sample_to = int(lat.sample_index[b])
             time_to = int(lat.time_ns[b])
-            by_m = int(np.searchsorted(lat.reached_m, end_m + out_m))
+            # (and the lead-out's a whole block after it: the block the last owned
+            # point lies in ends so far after the segment's end)
+            by_m = int(np.searchsorted(lat.reached_m,
+                                       end_m + out_m - (block - (-own_to) % block) * dx))
             by_s = int(np.searchsorted(lat.time_ns, time_to + round(out_s * 1e9)))
             last = max(by_m, by_s)
             read_to = None if last >= lat.time_ns.size else int(lat.time_ns[last])
