@@ -79,11 +79,22 @@ def batch_cli(runs: list[Path], out: Path, *extra: str) -> float:
     return dt
 
 
+def _worker_setup() -> tuple[str, ...]:
+    """What a worker process runs with: its BLAS/OpenMP thread settings, the threads it
+    has (Dask's and the libraries')."""
+    import threading
+
+    env = tuple(f"{k}={os.environ.get(k, '-')}" for k in
+                ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"))
+    return (*env, f"threads={threading.active_count()}",
+            f"os threads={len(os.listdir('/proc/self/task'))}")
+
+
 def on_cluster(runs: list[Path], out: Path, workers: int
-               ) -> tuple[float, float, float, float]:
+               ) -> tuple[float, float, float, list[float]]:
     """Seconds to start a LocalCluster, to import the chain on its workers, and to process
     the runs on it (what ``corrmeas batch --workers N`` does, in three parts), and the CPU
-    seconds of the tasks."""
+    seconds of each task."""
     from corrmeas.runs import batch
 
     tasks = batch.plan(runs, out, None, rrd=False, profile=False)
@@ -92,27 +103,79 @@ def on_cluster(runs: list[Path], out: Path, workers: int
         t1 = time.perf_counter()
         client.run(lambda: __import__("corrmeas.offline"))
         t2 = time.perf_counter()
+        setup = client.run(_worker_setup)
+        print(f"workers: {client.nthreads()} (Dask threads each); "
+              + "; ".join(" ".join(v) for v in setup.values()))
         todo, summary = batch.pending(tasks)
         results: list[dict[str, float]] = []
         batch.run_batch(todo, client, summary, on_done=results.append)
         t3 = time.perf_counter()
     if not summary.complete or len(summary.processed) != len(runs):
         sys.exit("\n".join(summary.lines()))
-    return t1 - t0, t2 - t1, t3 - t2, sum(r["cpu_s"] for r in results)
+    return t1 - t0, t2 - t1, t3 - t2, [r["cpu_s"] for r in results]
 
 
-def serial(runs: list[Path], out: Path) -> tuple[float, float]:
-    """Wall and CPU seconds of the same tasks one after another in this process (no Dask)."""
+def serial(runs: list[Path], out: Path) -> tuple[float, list[float]]:
+    """Wall seconds of the same tasks one after another in this process (no Dask), and
+    each task's CPU seconds."""
     import corrmeas.offline  # noqa: F401  (imported before the clock, as on a warm worker)
     from corrmeas.runs import batch
 
     tasks = batch.plan(runs, out, None, rrd=False, profile=False)
-    t, cpu = time.perf_counter(), time.process_time()
+    t = time.perf_counter()
+    cpus = []
     for task in tasks:
         r = batch.process_run(task)
         if r["status"] != "ok":
             sys.exit(f"{task.run_id}: {r['status']} {r['message']}")
-    return time.perf_counter() - t, time.process_time() - cpu
+        cpus.append(r["cpu_s"])
+    return time.perf_counter() - t, cpus
+
+
+def _warm() -> None:
+    import corrmeas.offline  # noqa: F401
+
+
+def plain_processes(runs: list[Path], out: Path, workers: int) -> tuple[float, list[float]]:
+    """The same tasks on ``workers`` plain processes at once (a standard-library pool, no
+    Dask; imported before the clock): what two processes sharing this machine cost
+    without a scheduler, to tell Dask's overhead from the machine's."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from corrmeas.runs import batch
+
+    tasks = batch.plan(runs, out, None, rrd=False, profile=False)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        list(pool.map(_warm_wait, range(workers)))
+        t = time.perf_counter()
+        results = list(pool.map(batch.process_run, tasks))
+        dt = time.perf_counter() - t
+    return dt, [r["cpu_s"] for r in results]
+
+
+def _warm_wait(_: int) -> None:
+    _warm()
+    time.sleep(0.5)  # (every worker gets one: all are warm)
+
+
+def long_runs(cache: Path, n: int, minutes: float) -> list[Path]:
+    """``n`` simulated runs of ``minutes`` (the 4-channel scenario of
+    ``benchmarks/replay.py``), made once into ``cache`` and kept there (the same run,
+    copied: the batch hashes each input and treats them as ``n`` runs)."""
+    cache.mkdir(parents=True, exist_ok=True)
+    one = cache / f"bench-{minutes:g}min.mcap"
+    if not one.exists():
+        made = bench_run(cache, minutes)
+        assert made == one, made
+    runs = []
+    for i in range(n):
+        dst = cache / f"long{i:02d}-{minutes:g}min.mcap"
+        if not dst.exists() or dst.stat().st_size != one.stat().st_size:
+            shutil.copyfile(one, dst)
+        runs.append(dst)
+    return runs
 
 
 def sizes(run: Path, out: Path) -> None:
@@ -194,7 +257,8 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
           f"{r.serial_s:.1f} | serial fraction {serial_frac:.1%} | {after} |")
     print("| of which: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.phases_s.items())
           + " | | | |")
-    print("\n| segment | wall s | CPU s | lead-in | lead-out | redone | worker | worker peak RSS MB |")
+    print("\n| segment | wall s | CPU s | lead-in | lead-out | redone | worker | "
+          "worker peak RSS MB |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for s in segs:
         print(f"| {s.index} | {s.wall_s:.1f} | {s.cpu_s:.1f} | {s.lead_wall_s / s.wall_s:.0%} | "
@@ -219,17 +283,18 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
               f"{1.0 / (f + (1.0 - f) / (n * cpu_own)):.2f}x |")
     print("(this formula keeps this run's segments and their lead shares for every N: it "
           "assumes a run long enough for N segments of this length at a time)")
-    project(segs, t_serial, r.serial_s, float(rec.duration_s or 0.0), r.phases_s)
+    project(segs, t_serial, r.serial_s, float(rec.duration_s or 0.0), r.phases_s, workers)
 
 
 def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float,
-            phases: dict[str, float]) -> None:
+            phases: dict[str, float], workers: int) -> None:
     """The speed-up projected for N idle workers on runs of several lengths, each cut as
     ``replay --workers N`` cuts it (:func:`corrmeas.parallel.balanced`: segments of at
     most 240 s, a multiple of N): the owned work per second of run, the mean lead-in and
     lead-out per segment (s of a worker) and the serial part (the latch pass per second
     of run, the rest per run) measured here; a round of N segments takes the longest
-    segment's time (a lead-in and a lead-out)."""
+    segment's time (a lead-in and a lead-out); the latch pass is shared by the workers
+    (two windows of log time each)."""
     from corrmeas.parallel import SEGMENT_S, balanced
 
     own = sum(s.wall_s - s.lead_wall_s - s.out_wall_s for s in segs) / duration_s
@@ -237,12 +302,13 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     outs = [s.out_wall_s for s in segs if s.index < len(segs) - 1]
     lead_in_s = sum(ins) / max(len(ins), 1)
     lead_out_s = sum(outs) / max(len(outs), 1)
-    latch = phases.get("latch pass", 0.0) / duration_s
+    latch = phases.get("latch pass", 0.0) * workers / duration_s  # one worker's, per s of run
     fixed = max(serial_s - phases.get("latch pass", 0.0), 0.0)
     per_s = t_serial / duration_s
     print(f"\nprojection by run length: owned work {own:.4f} s per s of run, lead-in "
           f"{lead_in_s:.2f} s and lead-out {lead_out_s:.2f} s per segment, latch pass "
-          f"{latch * 1e3:.2f} ms per s of run, {fixed:.2f} s more per run, serial replay "
+          f"{latch * 1e3:.2f} ms per s of run on one worker, {fixed:.2f} s more per run "
+          f"(the workers' start, the close), serial replay "
           f"{per_s:.4f} s per s of run")
     print("| run | workers | segments | projected speed-up |\n| --- | ---: | --- | ---: |")
     for minutes in (duration_s / 60.0, 60.0, 240.0):
@@ -251,7 +317,7 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
             seg = balanced(t_run, SEGMENT_S, n)
             rounds = round(t_run / seg / n)
             par = rounds * (seg * own + lead_in_s + lead_out_s)
-            speed = per_s * t_run / (latch * t_run + fixed + par)
+            speed = per_s * t_run / (latch * t_run / n + fixed + par)
             print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | {speed:.2f}x |")
 
 
@@ -269,6 +335,12 @@ def main() -> None:
                     help="segment length (default: replay's, at most 240 s)")
     ap.add_argument("--no-rrd", action="store_true",
                     help="one run: the report only (no Rerun recording either way)")
+    ap.add_argument("--batch-minutes", type=float, default=None, metavar="MIN",
+                    help="batch: --runs simulated runs of MIN minutes (4 channels) instead of "
+                    "the shipped logs, made once and kept in --cache")
+    ap.add_argument("--cache", type=Path,
+                    default=Path(tempfile.gettempdir()) / "corrmeas-scale-runs",
+                    help="where --batch-minutes keeps its runs between invocations")
     args = ap.parse_args()
     os.environ.setdefault("RERUN_ANALYTICS", "off")
     if args.one_run:
@@ -278,18 +350,27 @@ def main() -> None:
         return
     with tempfile.TemporaryDirectory(prefix="corrmeas-scale-") as tmp:
         folder = Path(tmp)
-        sources = args.run or [REPO / "logs" / f"{name}.mcap" for name in LOGS]
-        runs = make_runs(folder, args.runs, sources)
+        if args.batch_minutes:
+            runs = long_runs(args.cache, args.runs, args.batch_minutes)
+            names = f"a {args.batch_minutes:g}-minute 4-channel run"
+        else:
+            sources = args.run or [REPO / "logs" / f"{name}.mcap" for name in LOGS]
+            runs = make_runs(folder, args.runs, sources)
+            names = "/".join(p.stem for p in sources)
         before = load()
-        t_serial, cpu_serial = serial(runs, folder / "serial")
+        t_serial, cpus_serial = serial(runs, folder / "serial")
+        cpu_serial = sum(cpus_serial)
         mid = load()
-        t_start, t_import, t_tasks, cpu_tasks = on_cluster(runs, folder / "batch", args.workers)
+        t_start, t_import, t_tasks, cpus_tasks = on_cluster(runs, folder / "batch",
+                                                            args.workers)
+        cpu_tasks = sum(cpus_tasks)
+        plain = load()
+        t_plain, cpus_plain = plain_processes(runs, folder / "plain", args.workers)
         t_batch = t_start + t_import + t_tasks
         after = load()
         t_second = batch_cli(runs, folder / "batch", "--workers", str(args.workers))
         n = args.workers
         idle = cpu_tasks / n + t_start + t_import
-        names = "/".join(p.stem for p in sources)
         print(f"\nbatch of {args.runs} runs (copies of {names}), {autogroup()}:")
         print("| | s | ratio | machine |\n| --- | ---: | ---: | --- |")
         print(f"| one after another | {t_serial:.1f} (CPU {cpu_serial:.1f}) | 1.00 | {before} |")
@@ -300,6 +381,12 @@ def main() -> None:
               f"{t_serial / t_tasks:.2f}x on a started cluster | {after} |")
         print(f"| projected with {n} idle cores (task CPU / {n} + start + imports) | {idle:.1f} "
               f"| {cpu_serial / idle:.2f}x (serial CPU / that) | |")
+        print(f"| CPU per task: one after another {cpu_serial / len(runs):.2f} s, on the "
+              f"cluster {cpu_tasks / len(runs):.2f} s | | {cpu_tasks / cpu_serial - 1:+.1%} "
+              "on the cluster | |")
+        print(f"| the same runs on {n} plain processes (no Dask, warm) | {t_plain:.1f} (CPU "
+              f"{sum(cpus_plain):.1f}, {sum(cpus_plain) / len(runs):.2f} s a task) | "
+              f"{t_serial / t_plain:.2f}x | {plain} |")
         print(f"| second pass (all skipped) | {t_second:.2f} | {t_second / t_batch:.1%} of "
               f"the first pass (target <= 5 %) | {load()} |")
         sizes(runs[0], folder / "sizes")

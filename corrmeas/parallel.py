@@ -444,40 +444,60 @@ def _context() -> Any:
     return ctx
 
 
-def run_segments(path: Path, cfg: RunConfig, settings: PipelineSettings | None,
-                 segs: list[Segment], lat: Latches, workers: int, name: str, parts: Path,
-                 profile: bool, rrd: bool, batch_frames: int) -> Any:
-    """Process the segments on ``workers`` processes; yield their results in order. At
-    most ``workers + 1`` segments are in flight (memory: that many segments' results)."""
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
-        pending: deque[Future[SegmentResult]] = deque()
-        todo = iter(segs)
+def _ready(_: int) -> None:
+    """A worker's first task: long enough that each of the pool's processes gets one."""
+    time.sleep(0.05)
 
-        def submit() -> None:
-            seg = next(todo, None)
-            if seg is not None:
-                pending.append(pool.submit(
-                    process_segment, path, cfg, settings, seg, name,
-                    _part(parts, "profile", seg, profile), _part(parts, "rerun", seg, rrd),
-                    batch_frames))
 
-        for _ in range(workers + 1):
-            submit()
-        while pending:
-            r = pending.popleft().result()
-            seg = segs[r.index]
-            tries = 0
-            while r.short_of and seg.read_from_ns is not None and tries < 4:
-                # the lead-in held a gap: fewer valid revolutions than the wheel stage's
-                # window before the segment; read further back, in this process's turn
-                seg = longer_lead(seg, lat, r.short_of)
-                r = pool.submit(process_segment, path, cfg, settings, seg, name,
-                                _part(parts, "profile", seg, profile),
-                                _part(parts, "rerun", seg, rrd), batch_frames).result()
-                tries += 1
-            r.retries = tries
-            submit()
-            yield r
+def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
+                     workers: int) -> Latches:
+    """The latch pass in parts over the pool's workers (two windows of log time each,
+    :func:`~corrmeas.segments.latch_rows`), joined in order; one pass here if the run has
+    no statistics to cut it by."""
+    from corrmeas.segments import latch_rows, latch_windows, latches_of, read_latches
+
+    windows = latch_windows(path, 2 * workers)
+    if windows is None:
+        return read_latches(path, cfg)
+    futures = [pool.submit(latch_rows, path, a, b) for a, b in windows]
+    return latches_of([f.result() for f in futures], cfg, path)
+
+
+def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
+                 settings: PipelineSettings | None, segs: list[Segment], lat: Latches,
+                 workers: int, name: str, parts: Path, profile: bool, rrd: bool,
+                 batch_frames: int) -> Any:
+    """Process the segments on the pool's ``workers`` processes; yield their results in
+    order. At most ``workers + 1`` segments are in flight (memory: that many segments'
+    results)."""
+    pending: deque[Future[SegmentResult]] = deque()
+    todo = iter(segs)
+
+    def submit() -> None:
+        seg = next(todo, None)
+        if seg is not None:
+            pending.append(pool.submit(
+                process_segment, path, cfg, settings, seg, name,
+                _part(parts, "profile", seg, profile), _part(parts, "rerun", seg, rrd),
+                batch_frames))
+
+    for _ in range(workers + 1):
+        submit()
+    while pending:
+        r = pending.popleft().result()
+        seg = segs[r.index]
+        tries = 0
+        while r.short_of and seg.read_from_ns is not None and tries < 4:
+            # the lead-in held a gap: fewer valid revolutions than the wheel stage's
+            # window before the segment; read further back, in this process's turn
+            seg = longer_lead(seg, lat, r.short_of)
+            r = pool.submit(process_segment, path, cfg, settings, seg, name,
+                            _part(parts, "profile", seg, profile),
+                            _part(parts, "rerun", seg, rrd), batch_frames).result()
+            tries += 1
+        r.retries = tries
+        submit()
+        yield r
 
 
 def new_parts_dir(near: Path | None) -> Path:
@@ -515,7 +535,7 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     """:func:`~corrmeas.offline.replay` of an MCAP run over ``workers`` processes."""
     import json
 
-    from corrmeas.segments import plan_segments, read_latches
+    from corrmeas.segments import plan_segments
 
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -536,24 +556,28 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
         if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
             path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
             phases["read once into an MCAP copy"] = time.perf_counter() - t0
-        t_lat = time.perf_counter()
-        lat = read_latches(path, cfg)
-        duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
-        segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
-                             else balanced(duration, SEGMENT_S, workers))
-        phases["latch pass"] = time.perf_counter() - t_lat
-        session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
-                          start_time_ns=rec.start_time_ns, settings=settings)
-        t_run = time.perf_counter()
-        joiners: dict[int, Joiner] = {}
-        for r in run_segments(path, cfg, settings, segs, lat, workers, Path(rec.path).stem,
-                              parts, outputs.profile is not None, outputs.rerun is not None,
-                              batch_frames):
-            merge_into(session, r)
-            for ch, st in r.analysis.items():
-                joiners.setdefault(ch, Joiner()).add(st)
-            results.append(_timings(r))  # the rest is merged: memory stays the session's
-        busy = time.perf_counter() - t_run
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
+            t_start = time.perf_counter()
+            list(pool.map(_ready, range(workers)))  # (each in its own process)
+            t_lat = time.perf_counter()
+            phases["workers' start"] = t_lat - t_start
+            lat = parallel_latches(pool, path, cfg, workers)
+            duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
+            segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
+                                 else balanced(duration, SEGMENT_S, workers))
+            phases["latch pass"] = time.perf_counter() - t_lat
+            session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
+                              start_time_ns=rec.start_time_ns, settings=settings)
+            t_run = time.perf_counter()
+            joiners: dict[int, Joiner] = {}
+            for r in run_segments(pool, path, cfg, settings, segs, lat, workers,
+                                  Path(rec.path).stem, parts, outputs.profile is not None,
+                                  outputs.rerun is not None, batch_frames):
+                merge_into(session, r)
+                for ch, st in r.analysis.items():
+                    joiners.setdefault(ch, Joiner()).add(st)
+                results.append(_timings(r))  # the rest is merged: memory stays the session's
+            busy = time.perf_counter() - t_run
         t_close = time.perf_counter()
         session.pipeline.joined_states = {ch: j.state() for ch, j in joiners.items()}
         summary = session.close(damage=damage)

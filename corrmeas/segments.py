@@ -138,9 +138,12 @@ def lead_out(cfg: RunConfig, s: PipelineSettings) -> tuple[float, float]:
     return seconds, (plan.after + plan.block) * s.dx_m + 2 * offsets + 20.0
 
 
+LatchRows = tuple[list[NDArray[np.int64]], list[NDArray[np.uint8]]]
+
+
 def read_latches(path: Path, cfg: RunConfig) -> Latches:
-    """One pass over the run's frames for its odometer latches (the only serial reading
-    the split needs)."""
+    """One pass over the run's frames for its odometer latches (the split's one reading
+    of the whole run; :func:`latch_rows` reads it in parts, in parallel)."""
     t: list[NDArray[np.int64]] = []
     rows: list[NDArray[np.uint8]] = []
     try:
@@ -151,6 +154,43 @@ def read_latches(path: Path, cfg: RunConfig) -> Latches:
                 rows.append(sel.payloads)
     except DamagedLogError:
         pass  # the segments cover what precedes the damage; each worker finds it too
+    return latches_of([(t, rows)], cfg, path)
+
+
+def latch_windows(path: Path, n: int) -> list[tuple[int | None, int | None]] | None:
+    """``n`` consecutive windows of message log time that cover the MCAP run (the first
+    open before, the last after), from its summary's statistics; None without them."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    st = None if summary is None else summary.statistics
+    if st is None or st.message_count == 0 or n < 2:
+        return None
+    a, b = int(st.message_start_time), int(st.message_end_time)
+    cuts = [a + (b - a) * k // n for k in range(1, n)]
+    edges: list[int | None] = [None, *cuts, None]
+    return [(edges[k], edges[k + 1]) for k in range(n)]
+
+
+def latch_rows(path: Path, start_ns: int | None, end_ns: int | None) -> LatchRows:
+    """The odometer frames (times, payloads) of the messages whose log time is in
+    ``[start_ns, end_ns)``, read through the chunk index: one part of the latch pass (in
+    a worker; :func:`latches_of` joins the parts in order)."""
+    t: list[NDArray[np.int64]] = []
+    rows: list[NDArray[np.uint8]] = []
+    for batch in mcap_window(path, start_ns, end_ns, 1 << 16):
+        sel = select_payloads(batch, _ODO_ID, _ODO_LEN)
+        if sel.timestamp_ns.size:
+            t.append(sel.timestamp_ns)
+            rows.append(sel.payloads)
+    return t, rows
+
+
+def latches_of(parts: list[LatchRows], cfg: RunConfig, path: Path) -> Latches:
+    """The latches from the odometer frames read (the parts in log-time order)."""
+    t = [x for p in parts for x in p[0]]
+    rows = [x for p in parts for x in p[1]]
     if not t:
         raise LogFormatError(f"{path}: no odometer latches to split the run by")
     o = dbc.decode_odometer(np.concatenate(rows))
