@@ -40,6 +40,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 LOGS = ("tram-urban", "mainline-fast")
+LATCH = "latch pass (the workers starting)"  # the phase's name in SplitResult.phases_s
 
 
 def load() -> str:
@@ -283,18 +284,24 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
               f"{1.0 / (f + (1.0 - f) / (n * cpu_own)):.2f}x |")
     print("(this formula keeps this run's segments and their lead shares for every N: it "
           "assumes a run long enough for N segments of this length at a time)")
-    project(segs, t_serial, r.serial_s, float(rec.duration_s or 0.0), r.phases_s, workers)
+    from corrmeas.segments import read_latches
+
+    t = time.perf_counter()
+    read_latches(run, cfg)
+    latch = (time.perf_counter() - t) / float(rec.duration_s or 1.0)
+    project(segs, t_serial, r.serial_s, float(rec.duration_s or 0.0), r.phases_s, latch)
 
 
 def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float,
-            phases: dict[str, float], workers: int) -> None:
+            phases: dict[str, float], latch: float) -> None:
     """The speed-up projected for N idle workers on runs of several lengths, each cut as
     ``replay --workers N`` cuts it (:func:`corrmeas.parallel.balanced`: segments of at
     most 240 s, a multiple of N): the owned work per second of run, the mean lead-in and
     lead-out per segment (s of a worker) and the serial part (the latch pass per second
     of run, the rest per run) measured here; a round of N segments takes the longest
-    segment's time (a lead-in and a lead-out); the latch pass is shared by the workers
-    (two windows of log time each)."""
+    segment's time (a lead-in and a lead-out); the latch pass (``latch`` s per s of run
+    in one process) is shared by this process and the workers once they have started,
+    and takes at least the workers' start."""
     from corrmeas.parallel import SEGMENT_S, balanced
 
     own = sum(s.wall_s - s.lead_wall_s - s.out_wall_s for s in segs) / duration_s
@@ -302,13 +309,13 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     outs = [s.out_wall_s for s in segs if s.index < len(segs) - 1]
     lead_in_s = sum(ins) / max(len(ins), 1)
     lead_out_s = sum(outs) / max(len(outs), 1)
-    latch = phases.get("latch pass", 0.0) * workers / duration_s  # one worker's, per s of run
-    fixed = max(serial_s - phases.get("latch pass", 0.0), 0.0)
+    start = phases.get(LATCH, 0.0)  # (taken as the workers' start: it is at least that)
+    fixed = max(serial_s - start, 0.0)
     per_s = t_serial / duration_s
     print(f"\nprojection by run length: owned work {own:.4f} s per s of run, lead-in "
           f"{lead_in_s:.2f} s and lead-out {lead_out_s:.2f} s per segment, latch pass "
-          f"{latch * 1e3:.2f} ms per s of run on one worker, {fixed:.2f} s more per run "
-          f"(the workers' start, the close), serial replay "
+          f"{latch * 1e3:.2f} ms per s of run in one process, shared with the workers' "
+          f"start ({start:.2f} s), {fixed:.2f} s more per run (the close), serial replay "
           f"{per_s:.4f} s per s of run")
     print("| run | workers | segments | projected speed-up |\n| --- | ---: | --- | ---: |")
     for minutes in (duration_s / 60.0, 60.0, 240.0):
@@ -317,7 +324,8 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
             seg = balanced(t_run, SEGMENT_S, n)
             rounds = round(t_run / seg / n)
             par = rounds * (seg * own + lead_in_s + lead_out_s)
-            speed = per_s * t_run / (latch * t_run / n + fixed + par)
+            lat = max(start, latch * t_run / (n + 1))
+            speed = per_s * t_run / (lat + fixed + par)
             print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | {speed:.2f}x |")
 
 

@@ -444,23 +444,29 @@ def _context() -> Any:
     return ctx
 
 
-def _ready(_: int) -> None:
-    """A worker's first task: long enough that each of the pool's processes gets one."""
-    time.sleep(0.05)
+def _ready() -> None:
+    """A first task for each worker: the pool's processes start as soon as it is made."""
 
 
 def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
                      workers: int) -> Latches:
-    """The latch pass in parts over the pool's workers (two windows of log time each,
-    :func:`~corrmeas.segments.latch_rows`), joined in order; one pass here if the run has
-    no statistics to cut it by."""
+    """The latch pass in parts (windows of log time, :func:`~corrmeas.segments.latch_rows`),
+    joined in order, shared between this process and the pool's while these start: the
+    windows are queued to the pool from the last, and this process takes them from the
+    first, each one whose task it can still cancel (not yet picked up). One pass here if
+    the run has no statistics to cut it by."""
     from corrmeas.segments import latch_rows, latch_windows, latches_of, read_latches
 
-    windows = latch_windows(path, 2 * workers)
+    windows = latch_windows(path, 4 * workers)
     if windows is None:
         return read_latches(path, cfg)
-    futures = [pool.submit(latch_rows, path, a, b) for a, b in windows]
-    return latches_of([f.result() for f in futures], cfg, path)
+    futures = {k: pool.submit(latch_rows, path, *windows[k])
+               for k in reversed(range(len(windows)))}
+    parts = []
+    for k, (a, b) in enumerate(windows):
+        f = futures[k]
+        parts.append(latch_rows(path, a, b) if f.cancel() else f.result())
+    return latches_of(parts, cfg, path)
 
 
 def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
@@ -552,20 +558,19 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     results: list[SegmentResult] = []
     phases: dict[str, float] = {}
     try:
-        path, damage = Path(rec.path), None
-        if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
-            path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
-            phases["read once into an MCAP copy"] = time.perf_counter() - t0
         with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
-            t_start = time.perf_counter()
-            list(pool.map(_ready, range(workers)))  # (each in its own process)
+            for _ in range(workers):  # the workers start (import the chain) meanwhile
+                pool.submit(_ready)
+            path, damage = Path(rec.path), None
+            if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
+                path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
+                phases["read once into an MCAP copy"] = time.perf_counter() - t0
             t_lat = time.perf_counter()
-            phases["workers' start"] = t_lat - t_start
-            lat = parallel_latches(pool, path, cfg, workers)
+            lat = parallel_latches(pool, path, cfg, workers)  # (while the workers start)
             duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
             segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
                                  else balanced(duration, SEGMENT_S, workers))
-            phases["latch pass"] = time.perf_counter() - t_lat
+            phases["latch pass (the workers starting)"] = time.perf_counter() - t_lat
             session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
                               start_time_ns=rec.start_time_ns, settings=settings)
             t_run = time.perf_counter()

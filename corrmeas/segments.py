@@ -271,8 +271,11 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
 def mcap_window(path: Path, start_ns: int | None, end_ns: int | None,
                 frames: int) -> Iterator[np.ndarray]:
     """The run's frame batches whose message log time is in ``[start_ns, end_ns)``, read
-    through the MCAP chunk index (``mcap``'s ``iter_messages(start_time, end_time)``),
+    through the MCAP chunk index (``mcap``'s ``iter_messages``: ``starting_at`` and
+    ``ending_before``, or the ``start_time``/``end_time`` of versions before them),
     joined into batches of at least ``frames`` frames."""
+    import inspect
+
     from mcap.reader import make_reader
 
     from corrmeas.protocol.logformat import BATCH_ENCODING
@@ -281,8 +284,10 @@ def mcap_window(path: Path, start_ns: int | None, end_ns: int | None,
     n = 0
     with path.open("rb") as f:
         reader = make_reader(f)
-        for _, channel, msg in reader.iter_messages(start_time=start_ns, end_time=end_ns,
-                                                    log_time_order=True):
+        names = inspect.signature(reader.iter_messages).parameters
+        window = ({"starting_at": start_ns, "ending_before": end_ns} if "starting_at" in names
+                  else {"start_time": start_ns, "end_time": end_ns})
+        for _, channel, msg in reader.iter_messages(**window, log_time_order=True):
             if channel.message_encoding != BATCH_ENCODING:
                 continue
             b = np.frombuffer(msg.data, dtype=FRAME_DTYPE)

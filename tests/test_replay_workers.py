@@ -94,6 +94,29 @@ def test_the_features_lie_across_the_segment_borders(run: Path) -> None:
     assert any(abs(b - GAP_S[1]) < 0.02 for b in borders_s)
 
 
+def test_the_latch_pass_in_parts_equals_one_pass(run: Path) -> None:
+    """The latch pass shared between the parent and the workers (windows of log time)
+    gives the one-pass latches, every array; and the windows cover the run once."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from corrmeas.parallel import _context, parallel_latches
+    from corrmeas.segments import latch_windows
+
+    cfg = configuration(open_recording(run), None)
+    one = read_latches(run, cfg)
+    windows = latch_windows(run, 8)
+    assert windows is not None
+    assert len(windows) == 8
+    assert windows[0][0] is None
+    assert windows[-1][1] is None
+    assert all(windows[k][1] == windows[k + 1][0] for k in range(7))
+    with ProcessPoolExecutor(max_workers=2, mp_context=_context()) as pool:
+        parts = parallel_latches(pool, run, cfg, 2)
+    assert one.time_ns.size > 1000
+    for name in ("time_ns", "sample_index", "count", "pulses", "distance_m", "reached_m"):
+        assert np.array_equal(getattr(one, name), getattr(parts, name)), name
+
+
 def test_two_workers_give_the_serial_result(run: Path, serial: dict[str, object],
                                             tmp_path: Path) -> None:
     """``corrmeas replay RUN --workers 2`` against the serial replay, every output."""
