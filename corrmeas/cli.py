@@ -167,8 +167,16 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                    (target.rrd if target is not None else None, "--rrd")), args.overwrite)
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    bar = _progress(args, rec.duration_s) if args.workers == 1 else None
+    bar = _progress(args, rec.duration_s)
     t0: list[int] = []
+
+    def segments(done: int, total: int, run_s: float) -> None:
+        if bar is None:
+            return
+        bar.n = round(run_s, 1)
+        bar.set_postfix_str(f"segments {done}/{total} on {args.workers} workers, "
+                            f"{run_s / 3600:.2f} h of data", refresh=False)
+        bar.update(0)
 
     def progress(session: Any, batch: np.ndarray) -> None:
         if bar is None or not batch.size:
@@ -183,7 +191,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     try:
         result = replay(rec, args.vehicle, rerun=target, report=report,
                         profile=args.profile, batch_frames=args.batch_frames,
-                        on_batch=progress, workers=args.workers, segment_s=args.segment_s)
+                        on_batch=progress, workers=args.workers, segment_s=args.segment_s,
+                        on_segment=segments if args.workers > 1 else None)
     finally:
         if bar is not None:
             bar.close()

@@ -142,6 +142,7 @@ def replay(
     workers: int = 1,
     segment_s: float | None = None,
     settings: PipelineSettings | None = None,
+    on_segment: Callable[[int, int, float], None] | None = None,
 ) -> ReplayResult:
     """Replay a recorded run through the measurement chain.
 
@@ -177,6 +178,10 @@ def replay(
         ``workers``).
     settings : PipelineSettings, optional
         The processing settings (default: ``PipelineSettings()``, docs/processing.md).
+    on_segment : callable, optional
+        With ``workers`` > 1: ``on_segment(done, segments, run_s)`` once the run is cut
+        (``done`` 0) and after each segment is merged (``run_s``: the seconds of run the
+        merged segments cover), for a progress display; ``on_batch`` is not called then.
 
     Returns
     -------
@@ -196,7 +201,8 @@ def replay(
 
         r = replay_split(rec, cfg, outputs, workers=workers, segment_s=segment_s,
                          batch_frames=batch_frames or DEFAULT_BATCH_FRAMES,
-                         extra=bool(sinks) or keep_profiles, settings=settings)
+                         extra=bool(sinks) or keep_profiles, settings=settings,
+                         on_segment=on_segment)
         return ReplayResult(rec.path, cfg, r.summary, r.findings, r.seen_by, r.grinding,
                             r.report, r.damage, r.profile_points)
     kept = ProfileKeeper() if keep_profiles else None

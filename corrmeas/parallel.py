@@ -23,8 +23,10 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -448,24 +450,36 @@ def _ready() -> None:
     """A first task for each worker: the pool's processes start as soon as it is made."""
 
 
-def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
-                     workers: int) -> Latches:
+def start_workers(pool: ProcessPoolExecutor, workers: int) -> threading.Thread:
+    """Start the pool's processes in a thread (a no-op task each): ``submit`` starts a
+    process and waits for the forkserver, which imports the chain first (a second or
+    more), so this process reads the run meanwhile."""
+    th = threading.Thread(target=lambda: [pool.submit(_ready) for _ in range(workers)],
+                          name="corrmeas-workers-start", daemon=True)
+    th.start()
+    return th
+
+
+def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig, workers: int,
+                     starting: threading.Thread | None = None) -> Latches:
     """The latch pass in parts (windows of log time, :func:`~corrmeas.segments.latch_rows`),
-    joined in order, shared between this process and the pool's while these start: the
-    windows are queued to the pool from the last, and this process takes them from the
-    first, each one whose task it can still cancel (not yet picked up). One pass here if
-    the run has no statistics to cut it by."""
+    joined in order: this process reads them from the first while the workers start
+    (``starting``), then the rest are queued to the pool from the last and this process
+    goes on taking them from the first, each one whose task it can still cancel (not yet
+    picked up). One pass here if the run has no statistics to cut it by."""
     from corrmeas.segments import latch_rows, latch_windows, latches_of, read_latches
 
     windows = latch_windows(path, 4 * workers)
     if windows is None:
         return read_latches(path, cfg)
-    futures = {k: pool.submit(latch_rows, path, *windows[k])
-               for k in reversed(range(len(windows)))}
     parts = []
-    for k, (a, b) in enumerate(windows):
+    while starting is not None and starting.is_alive() and len(parts) < len(windows):
+        parts.append(latch_rows(path, *windows[len(parts)]))
+    rest = range(len(parts), len(windows))
+    futures = {k: pool.submit(latch_rows, path, *windows[k]) for k in reversed(rest)}
+    for k in rest:
         f = futures[k]
-        parts.append(latch_rows(path, a, b) if f.cancel() else f.result())
+        parts.append(latch_rows(path, *windows[k]) if f.cancel() else f.result())
     return latches_of(parts, cfg, path)
 
 
@@ -537,8 +551,11 @@ class SplitResult:
 
 def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
                  segment_s: float | None, batch_frames: int, extra: bool = False,
-                 settings: PipelineSettings | None = None) -> SplitResult:
-    """:func:`~corrmeas.offline.replay` of an MCAP run over ``workers`` processes."""
+                 settings: PipelineSettings | None = None,
+                 on_segment: Callable[[int, int, float], None] | None = None) -> SplitResult:
+    """:func:`~corrmeas.offline.replay` of an MCAP run over ``workers`` processes;
+    ``on_segment(done, segments, run_s)`` once the run is cut and after each segment is
+    merged (progress)."""
     import json
 
     from corrmeas.segments import plan_segments
@@ -559,14 +576,14 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     phases: dict[str, float] = {}
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
-            for _ in range(workers):  # the workers start (import the chain) meanwhile
-                pool.submit(_ready)
+            starting = start_workers(pool, workers)  # while the run is read
             path, damage = Path(rec.path), None
             if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
                 path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
                 phases["read once into an MCAP copy"] = time.perf_counter() - t0
             t_lat = time.perf_counter()
-            lat = parallel_latches(pool, path, cfg, workers)  # (while the workers start)
+            lat = parallel_latches(pool, path, cfg, workers, starting)
+            starting.join()
             duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
             segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
                                  else balanced(duration, SEGMENT_S, workers))
@@ -575,6 +592,9 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
                               start_time_ns=rec.start_time_ns, settings=settings)
             t_run = time.perf_counter()
             joiners: dict[int, Joiner] = {}
+            spans = segment_spans(segs, lat)
+            if on_segment is not None:
+                on_segment(0, len(segs), 0.0)
             for r in run_segments(pool, path, cfg, settings, segs, lat, workers,
                                   Path(rec.path).stem, parts, outputs.profile is not None,
                                   outputs.rerun is not None, batch_frames):
@@ -582,6 +602,8 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
                 for ch, st in r.analysis.items():
                     joiners.setdefault(ch, Joiner()).add(st)
                 results.append(_timings(r))  # the rest is merged: memory stays the session's
+                if on_segment is not None:
+                    on_segment(len(results), len(segs), sum(spans[: len(results)]))
             busy = time.perf_counter() - t_run
         t_close = time.perf_counter()
         session.pipeline.joined_states = {ch: j.state() for ch, j in joiners.items()}
@@ -602,6 +624,14 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     return SplitResult(summary, list(session.findings), list(session.seen_by),
                        list(session.grinding), report, points, results,
                        time.perf_counter() - t0 - busy, phases, damage)
+
+
+def segment_spans(segs: list[Segment], lat: Latches) -> list[float]:
+    """Each segment's own seconds of run (from its first latch to the next one's; the
+    first from the run's first latch, the last to its last)."""
+    t0, t1 = int(lat.time_ns[0]), int(lat.time_ns[-1])
+    return [((t1 if s.time_to_ns is None else s.time_to_ns)
+             - (t0 if s.time_from_ns is None else s.time_from_ns)) / 1e9 for s in segs]
 
 
 def balanced(duration_s: float, segment_s: float, workers: int) -> float:

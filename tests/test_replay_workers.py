@@ -12,6 +12,7 @@ recording, the geometry of every segment in it).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import os
 from pathlib import Path
@@ -187,7 +188,17 @@ def test_three_workers_give_the_serial_result(run: Path, tmp_path: Path,
         return longer(seg, lat, short)
 
     monkeypatch.setattr(corrmeas.parallel, "longer_lead", spy)
-    b = replay(run, settings=s, workers=3, segment_s=SEGMENT_S, profile=tmp_path / "b.parquet")
+    progress: list[tuple[int, int, float]] = []
+    b = replay(run, settings=s, workers=3, segment_s=SEGMENT_S, profile=tmp_path / "b.parquet",
+               on_segment=lambda *a: progress.append(a))
+    # the progress display's calls: once cut, then each segment merged, up to the run's end
+    assert [(d, n) for d, n, _ in progress] == [(k, 5) for k in range(6)]
+    seconds = [r for _, _, r in progress]
+    assert seconds[0] == 0.0
+    assert all(x < y for x, y in itertools.pairwise(seconds))
+    rec = open_recording(run)
+    assert rec.duration_s is not None
+    assert abs(seconds[-1] - rec.duration_s) < 0.1
     assert retried
     assert all(0 < n <= 24 for n in retried)
     assert_same_findings(a, b)
