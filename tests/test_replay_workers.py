@@ -196,9 +196,8 @@ def test_three_workers_give_the_serial_result(run: Path, tmp_path: Path,
     seconds = [r for _, _, r in progress]
     assert seconds[0] == 0.0
     assert all(x < y for x, y in itertools.pairwise(seconds))
-    rec = open_recording(run)
-    assert rec.duration_s is not None
-    assert abs(seconds[-1] - rec.duration_s) < 0.1
+    lat = read_latches(run, configuration(open_recording(run), None))
+    assert seconds[-1] == pytest.approx((lat.time_ns[-1] - lat.time_ns[0]) / 1e9, abs=1e-6)
     assert retried
     assert all(0 < n <= 24 for n in retried)
     assert_same_findings(a, b)
