@@ -296,12 +296,13 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
             phases: dict[str, float], latch: float) -> None:
     """The speed-up projected for N idle workers on runs of several lengths, each cut as
     ``replay --workers N`` cuts it (:func:`corrmeas.parallel.balanced`: segments of at
-    most 240 s, a multiple of N): the owned work per second of run, the mean lead-in and
-    lead-out per segment (s of a worker) and the serial part (the latch pass per second
-    of run, the rest per run) measured here; a round of N segments takes the longest
-    segment's time (a lead-in and a lead-out); the latch pass (``latch`` s per s of run
-    in one process) is shared by this process and the workers once they have started,
-    and takes at least the workers' start."""
+    most ``SEGMENT_S``, a multiple of N), from the split's own measurements alone (the
+    serial replay ran at another moment of a shared machine's load): the owned work per
+    second of run (taken as the serial replay's too: the same computation), the mean
+    lead-in and lead-out per segment (s of a worker), the close, and the latch pass
+    (``latch`` s per s of run in one process) shared by this process and the workers once
+    they have started, at least the workers' start. A round of N segments takes one
+    segment's time with a lead-in and a lead-out."""
     from corrmeas.parallel import SEGMENT_S, balanced
 
     own = sum(s.wall_s - s.lead_wall_s - s.out_wall_s for s in segs) / duration_s
@@ -311,22 +312,23 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     lead_out_s = sum(outs) / max(len(outs), 1)
     start = phases.get(LATCH, 0.0)  # (taken as the workers' start: it is at least that)
     fixed = max(serial_s - start, 0.0)
-    per_s = t_serial / duration_s
-    print(f"\nprojection by run length: owned work {own:.4f} s per s of run, lead-in "
+    print(f"\nprojection by run length: owned work {own:.4f} s per s of run (the serial "
+          f"replay measured {t_serial / duration_s:.4f} at its moment), lead-in "
           f"{lead_in_s:.2f} s and lead-out {lead_out_s:.2f} s per segment, latch pass "
           f"{latch * 1e3:.2f} ms per s of run in one process, shared with the workers' "
-          f"start ({start:.2f} s), {fixed:.2f} s more per run (the close), serial replay "
-          f"{per_s:.4f} s per s of run")
-    print("| run | workers | segments | projected speed-up |\n| --- | ---: | --- | ---: |")
+          f"start ({start:.2f} s), {fixed:.2f} s more per run (close, file merges)")
+    print("| run | workers | segments | leads' share | projected speed-up |\n"
+          "| --- | ---: | --- | ---: | ---: |")
     for minutes in (duration_s / 60.0, 60.0, 240.0):
         t_run = minutes * 60.0
         for n in (2, 8, 16):
             seg = balanced(t_run, SEGMENT_S, n)
             rounds = round(t_run / seg / n)
-            par = rounds * (seg * own + lead_in_s + lead_out_s)
+            one = seg * own + lead_in_s + lead_out_s
             lat = max(start, latch * t_run / (n + 1))
-            speed = per_s * t_run / (lat + fixed + par)
-            print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | {speed:.2f}x |")
+            speed = own * t_run / (lat + fixed + rounds * one)
+            print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | "
+                  f"{(lead_in_s + lead_out_s) / one:.1%} | {speed:.2f}x |")
 
 
 def main() -> None:
