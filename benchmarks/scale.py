@@ -302,7 +302,8 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     lead-in and lead-out per segment (s of a worker), the close, and the latch pass
     (``latch`` s per s of run in one process) shared by this process and the workers once
     they have started, at least the workers' start. A round of N segments takes one
-    segment's time with a lead-in and a lead-out."""
+    segment's time with a lead-in and a lead-out; the close and the file merges grow
+    with the run (taken in proportion to it)."""
     from corrmeas.parallel import SEGMENT_S, balanced
 
     own = sum(s.wall_s - s.lead_wall_s - s.out_wall_s for s in segs) / duration_s
@@ -311,12 +312,13 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     lead_in_s = sum(ins) / max(len(ins), 1)
     lead_out_s = sum(outs) / max(len(outs), 1)
     start = phases.get(LATCH, 0.0)  # (taken as the workers' start: it is at least that)
-    fixed = max(serial_s - start, 0.0)
+    rest = max(serial_s - start, 0.0) / duration_s  # close, file merges: per s of run
     print(f"\nprojection by run length: owned work {own:.4f} s per s of run (the serial "
           f"replay measured {t_serial / duration_s:.4f} at its moment), lead-in "
           f"{lead_in_s:.2f} s and lead-out {lead_out_s:.2f} s per segment, latch pass "
           f"{latch * 1e3:.2f} ms per s of run in one process, shared with the workers' "
-          f"start ({start:.2f} s), {fixed:.2f} s more per run (close, file merges)")
+          f"start ({start:.2f} s), the close and file merges {rest * 1e3:.2f} ms per s "
+          "of run")
     print("| run | workers | segments | leads' share | projected speed-up |\n"
           "| --- | ---: | --- | ---: | ---: |")
     for minutes in (duration_s / 60.0, 60.0, 240.0):
@@ -326,7 +328,7 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
             rounds = round(t_run / seg / n)
             one = seg * own + lead_in_s + lead_out_s
             lat = max(start, latch * t_run / (n + 1))
-            speed = own * t_run / (lat + fixed + rounds * one)
+            speed = own * t_run / (lat + rest * t_run + rounds * one)
             print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | "
                   f"{(lead_in_s + lead_out_s) / one:.1%} | {speed:.2f}x |")
 
