@@ -157,6 +157,7 @@ def _rerun_target(args: argparse.Namespace, default_rrd: Path | None) -> RerunTa
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from corrmeas.offline import replay
+    from corrmeas.progress import segment_progress
     from corrmeas.sources.files import open_recording
 
     rec = open_recording(args.run)
@@ -169,14 +170,6 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     bar = _progress(args, rec.duration_s)
     t0: list[int] = []
-
-    def segments(done: int, total: int, run_s: float) -> None:
-        if bar is None:
-            return
-        bar.n = round(run_s, 1)
-        bar.set_postfix_str(f"segments {done}/{total} on {args.workers} workers, "
-                            f"{run_s / 3600:.2f} h of data", refresh=False)
-        bar.update(0)
 
     def progress(session: Any, batch: np.ndarray) -> None:
         if bar is None or not batch.size:
@@ -192,7 +185,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         result = replay(rec, args.vehicle, rerun=target, report=report,
                         profile=args.profile, batch_frames=args.batch_frames,
                         on_batch=progress, workers=args.workers, segment_s=args.segment_s,
-                        on_segment=segments if args.workers > 1 else None)
+                        on_segment=segment_progress(bar, args.workers)
+                        if args.workers > 1 else None)
     finally:
         if bar is not None:
             bar.close()

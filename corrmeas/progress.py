@@ -55,3 +55,22 @@ class ReplayBar:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+def segment_progress(bar: Any, workers: int) -> Any:
+    """``replay(..., workers=N, on_segment=...)``'s callback advancing ``bar`` (a tqdm
+    over the run's seconds, or None: nothing shown) to the merged segments' seconds of
+    run, with the segments done and the hours of data.
+
+    >>> segment_progress(None, 2)(1, 4, 150.0)
+    """
+
+    def on_segment(done: int, total: int, run_s: float) -> None:
+        if bar is None:
+            return
+        bar.n = round(run_s, 1)
+        bar.set_postfix_str(f"segments {done}/{total} on {workers} workers, "
+                            f"{run_s / 3600:.2f} h of data", refresh=False)
+        bar.update(0)
+
+    return on_segment

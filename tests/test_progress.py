@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from corrmeas.progress import ReplayBar, wanted
+from corrmeas.progress import ReplayBar, segment_progress, wanted
 from corrmeas.protocol.logformat import FRAME_DTYPE
 
 
@@ -48,3 +48,23 @@ def test_the_simulator_bar_counts_simulated_seconds(monkeypatch, capsys):
     assert p.bar.n == 10.0
     p.close()
     assert "simulate" in capsys.readouterr().err
+
+
+def test_the_segment_bar_counts_merged_segments_and_hours():
+    """``corrmeas replay --workers N``: the bar follows the merged segments' seconds of
+    run, with the segments done and the hours of data."""
+    import io
+
+    from tqdm import tqdm
+
+    out = io.StringIO()
+    bar = tqdm(total=1800.0, file=out, bar_format="{n:.0f}/{total:.0f} s {postfix}")
+    f = segment_progress(bar, 2)
+    f(0, 8, 0.0)
+    f(1, 8, 225.0)
+    f(2, 8, 450.0)
+    assert bar.n == 450.0
+    bar.close()
+    text = out.getvalue()
+    assert "segments 2/8 on 2 workers, 0.12 h of data" in text
+    assert "450/1800 s" in text
