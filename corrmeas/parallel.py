@@ -467,12 +467,12 @@ def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig, work
     (``starting``), then the rest are queued to the pool from the last and this process
     goes on taking them from the first, each one whose task it can still cancel (not yet
     picked up). One pass here if the run has no statistics to cut it by."""
-    from corrmeas.segments import latch_rows, latch_windows, latches_of, read_latches
+    from corrmeas.segments import LatchRows, latch_rows, latch_windows, latches_of, read_latches
 
     windows = latch_windows(path, 4 * workers)
     if windows is None:
         return read_latches(path, cfg)
-    parts = []
+    parts: list[LatchRows] = []
     while starting is not None and starting.is_alive() and len(parts) < len(windows):
         parts.append(latch_rows(path, *windows[len(parts)]))
     rest = range(len(parts), len(windows))

@@ -30,6 +30,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -285,8 +286,9 @@ def mcap_window(path: Path, start_ns: int | None, end_ns: int | None,
     with path.open("rb") as f:
         reader = make_reader(f)
         names = inspect.signature(reader.iter_messages).parameters
-        window = ({"starting_at": start_ns, "ending_before": end_ns} if "starting_at" in names
-                  else {"start_time": start_ns, "end_time": end_ns})
+        window: dict[str, Any] = (
+            {"starting_at": start_ns, "ending_before": end_ns} if "starting_at" in names
+            else {"start_time": start_ns, "end_time": end_ns})
         for _, channel, msg in reader.iter_messages(**window, log_time_order=True):
             if channel.message_encoding != BATCH_ENCODING:
                 continue
