@@ -466,21 +466,33 @@ def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig, work
     joined in order: this process reads them from the first while the workers start
     (``starting``), then the rest are queued to the pool from the last and this process
     goes on taking them from the first, each one whose task it can still cancel (not yet
-    picked up). One pass here if the run has no statistics to cut it by."""
+    picked up). One pass here if the run has no statistics to cut it by; raises
+    :class:`DamagedChunkError` if a window cannot be read."""
     from corrmeas.segments import LatchRows, latch_rows, latch_windows, latches_of, read_latches
 
     windows = latch_windows(path, 4 * workers)
     if windows is None:
         return read_latches(path, cfg)
     parts: list[LatchRows] = []
-    while starting is not None and starting.is_alive() and len(parts) < len(windows):
-        parts.append(latch_rows(path, *windows[len(parts)]))
-    rest = range(len(parts), len(windows))
-    futures = {k: pool.submit(latch_rows, path, *windows[k]) for k in reversed(rest)}
-    for k in rest:
-        f = futures[k]
-        parts.append(latch_rows(path, *windows[k]) if f.cancel() else f.result())
+    futures: dict[int, Future[LatchRows]] = {}
+    try:
+        while starting is not None and starting.is_alive() and len(parts) < len(windows):
+            parts.append(latch_rows(path, *windows[len(parts)]))
+        rest = range(len(parts), len(windows))
+        futures = {k: pool.submit(latch_rows, path, *windows[k]) for k in reversed(rest)}
+        for k in rest:
+            f = futures[k]
+            parts.append(latch_rows(path, *windows[k]) if f.cancel() else f.result())
+    except Exception as err:  # any codec's error on a damaged chunk (zstd, lz4, CRC)
+        for f in futures.values():
+            f.cancel()
+        raise DamagedChunkError(str(err)) from err
     return latches_of(parts, cfg, path)
+
+
+class DamagedChunkError(Exception):
+    """A chunk of an indexed MCAP run could not be read (a flipped byte: the codec's or
+    the CRC's error): the run is then read once, up to the damage, into a clean copy."""
 
 
 def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
@@ -582,7 +594,11 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
                 path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
                 phases["read once into an MCAP copy"] = time.perf_counter() - t0
             t_lat = time.perf_counter()
-            lat = parallel_latches(pool, path, cfg, workers, starting)
+            try:
+                lat = parallel_latches(pool, path, cfg, workers, starting)
+            except DamagedChunkError:  # read once up to the damage, as the serial replay
+                path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
+                lat = parallel_latches(pool, path, cfg, workers, starting)
             starting.join()
             duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
             segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None

@@ -257,6 +257,25 @@ def test_a_damaged_run_is_split_up_to_the_damage(run: Path, tmp_path: Path) -> N
     assert a.summary.irregularities == b.summary.irregularities
 
 
+def test_a_run_with_a_damaged_chunk_is_split_up_to_the_damage(run: Path,
+                                                              tmp_path: Path) -> None:
+    """An MCAP run whose index is whole but one chunk is damaged (a flipped byte): the
+    latch pass meets it, the run is read once up to the damage into a clean copy, and the
+    split gives the serial replay's damage and findings."""
+    bad = tmp_path / "flip.mcap"
+    data = bytearray(run.read_bytes())
+    data[int(len(data) * 0.7)] ^= 0xFF
+    bad.write_bytes(bytes(data))
+    s = _short_lead()
+    a = replay(bad, settings=s)
+    b = replay(bad, settings=s, workers=2, segment_s=SEGMENT_S)
+    assert a.damage is not None
+    assert b.damage == a.damage
+    assert a.summary.distance_m > 400.0
+    assert_same_findings(a, b)
+    assert a.summary.irregularities == b.summary.irregularities
+
+
 def test_a_bad_worker_count_or_extra_sinks_are_refused(run: Path) -> None:
     assert main(["replay", str(run), "--workers", "0", "--no-progress"]) == 2
     with pytest.raises(ConfigError, match="no sinks= and no keep_profiles="):
