@@ -12,12 +12,19 @@ shared machine slows either side unevenly):
 - the output size per hour of run for each choice (report always; ``--profile``;
   ``--rrd``), from one run written with all three.
 
+- with ``--batch-minutes MIN``: the batch is ``--runs`` simulated 4-channel runs of MIN
+  minutes (made once into ``--cache`` and kept); the workers' threads and BLAS settings,
+  the CPU per task one after another and on the cluster, and the same tasks on plain
+  processes (no Dask) at the same moment, to tell Dask's overhead from the machine's;
+
 - with ``--one-run``: one ``--minutes`` run (10; ``benchmarks/replay.py``'s 4-channel
   scenario, or ``--run``) replayed serially and with ``--workers`` (report and ``.rrd``
   both ways): the ratio (target >= 1.8x with 2), each segment's lead-in and lead-out share
-  of its worker's time, the serial fraction (the split's time outside the workers), and
-  the speed-up these project for 8 and 16 idle workers (Amdahl, the parallel part made
-  longer by the leads).
+  of its worker's time, whether it was done again, its worker's peak RSS, the serial
+  fraction (the split's time outside the workers, the workers' start included), and the
+  speed-up projected for 8 and 16 idle workers: by the old formula (Amdahl, this run's
+  segments for every N) and by run length (10 min, 1 h, 4 h, each cut as
+  ``replay --workers N`` cuts it).
 
 Usage: ``python benchmarks/scale.py [--runs 6] [--workers 2] [--run RUN.mcap ...]`` (about a
 minute on the shipped logs); ``python benchmarks/scale.py --one-run [--minutes 10]``
