@@ -174,6 +174,7 @@ def _rerun_target(args: argparse.Namespace, default_rrd: Path | None) -> RerunTa
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from corrmeas.offline import replay
+    from corrmeas.progress import segment_progress
     from corrmeas.sources.files import open_recording
 
     rec = open_recording(args.run)
@@ -184,7 +185,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                    (target.rrd if target is not None else None, "--rrd")), args.overwrite)
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    bar = _progress(args, rec.duration_s) if args.workers == 1 else None
+    bar = _progress(args, rec.duration_s)
     t0: list[int] = []
 
     def progress(session: Any, batch: np.ndarray) -> None:
@@ -200,7 +201,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     try:
         result = replay(rec, args.vehicle, rerun=target, report=report,
                         profile=args.profile, batch_frames=args.batch_frames,
-                        on_batch=progress, workers=args.workers, segment_s=args.segment_s)
+                        on_batch=progress, workers=args.workers, segment_s=args.segment_s,
+                        on_segment=segment_progress(bar, args.workers)
+                        if args.workers > 1 else None)
     finally:
         if bar is not None:
             bar.close()

@@ -23,8 +23,10 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,7 +87,10 @@ class SegmentResult:
     out_wall_s: float = 0.0  # and after its end (the lead-out and the end of the run)
     #: valid wheel revolutions the lead-in lacked (a gap in it): then done again with more
     short_of: int = 0
+    retries: int = 0  # times the segment was done again from further back (short_of)
     cpu_s: float = 0.0
+    pid: int = 0  # the worker process, and its peak resident memory so far (VmHWM), MB
+    peak_rss_mb: float = 0.0
 
 
 def _slice_grid(g: DistanceGrid, a: int, b: int) -> DistanceGrid:
@@ -205,6 +210,22 @@ def _sinks(cfg: RunConfig, pipe: Pipeline, name: str, profile: Path | None,
     return out
 
 
+def _analyse_from(pipe: Pipeline, first: int) -> None:
+    """Analyse only the geometry pieces that reach grid index ``first`` (the first the
+    segment's analysis reads): the lead-in before it only settles the filters, the
+    odometer and the wheel stage, and its analysis would be thrown away. The analysis
+    then starts at the block ``first``'s piece lies in, invalid before that piece, as a
+    run's analysis does at the run's start; what the owned blocks read (from ``first``
+    on) is the run's geometry either way."""
+    plain = pipe.analyse
+
+    def analyse(ch: int, grid: DistanceGrid, into: PipelineOutput) -> None:
+        if grid.first_index + grid.values.size > first:
+            plain(ch, grid, into)
+
+    pipe.analyse = analyse  # type: ignore[method-assign]
+
+
 def _cut(batch: np.ndarray, seg: Segment) -> list[tuple[str, np.ndarray]]:
     """A batch cut at the segment's own start and end (frame time): lead-in, own, lead-out."""
     t = batch["timestamp_ns"]
@@ -220,7 +241,21 @@ def _timings(r: SegmentResult) -> SegmentResult:
     return SegmentResult(r.index, frames_in=r.frames_in, frames_decoded=r.frames_decoded,
                          profile_points=r.profile_points, wall_s=r.wall_s,
                          lead_wall_s=r.lead_wall_s, out_wall_s=r.out_wall_s, cpu_s=r.cpu_s,
-                         short_of=r.short_of)
+                         short_of=r.short_of, retries=r.retries, pid=r.pid,
+                         peak_rss_mb=r.peak_rss_mb)
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (``VmHWM`` of ``/proc/self/status``), MB; 0
+    where there is none (not Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
 
 
 def _held(pipe: Pipeline) -> int:
@@ -241,7 +276,9 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     lo_j = -_BIG if seg.own_from is None else seg.own_from
     hi_j = _BIG if seg.own_to is None else seg.own_to
     plan = Plan.make(pipe.settings.analysis, pipe.settings.dx_m, cfg.vehicle.circumference_m)
-    exact_from = lo_j - plan.block - plan.before  # the first geometry the segment reads
+    # the first geometry the segment's analysis reads: the context before the block its
+    # first owned point lies in (the blocks lie on multiples of the block, docs/scale.md)
+    exact_from = lo_j - lo_j % plan.block - plan.before
     for sep in pipe.separators.values():
         sep.count_range = (lo_j, hi_j)
         sep.settle_mark = None if seg.own_from is None else exact_from
@@ -250,6 +287,8 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     for chain in pipe.chains.values():
         chain.count_range = (-_BIG if seg.sample_from is None else seg.sample_from,
                              _BIG if seg.sample_to is None else seg.sample_to)
+    if seg.own_from is not None:
+        _analyse_from(pipe, exact_from)
     owner = _Owner(seg, cfg, pipe.settings, res)
     owner.keep_sections = rrd is not None
     sinks = _sinks(cfg, pipe, name, profile, rrd)
@@ -291,6 +330,7 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
             res.profile_points = s.points
     end = time.perf_counter()
     res.wall_s, res.cpu_s = end - t0, time.process_time() - c0
+    res.pid, res.peak_rss_mb = os.getpid(), peak_rss_mb()
     res.out_wall_s = end - res.out_wall_s if res.out_wall_s else 0.0
     return res
 
@@ -406,39 +446,90 @@ def _context() -> Any:
     return ctx
 
 
-def run_segments(path: Path, cfg: RunConfig, settings: PipelineSettings | None,
-                 segs: list[Segment], lat: Latches, workers: int, name: str, parts: Path,
-                 profile: bool, rrd: bool, batch_frames: int) -> Any:
-    """Process the segments on ``workers`` processes; yield their results in order. At
-    most ``workers + 1`` segments are in flight (memory: that many segments' results)."""
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
-        pending: deque[Future[SegmentResult]] = deque()
-        todo = iter(segs)
+def _ready() -> None:
+    """A first task for each worker: the pool's processes start as soon as it is made."""
 
-        def submit() -> None:
-            seg = next(todo, None)
-            if seg is not None:
-                pending.append(pool.submit(
-                    process_segment, path, cfg, settings, seg, name,
-                    _part(parts, "profile", seg, profile), _part(parts, "rerun", seg, rrd),
-                    batch_frames))
 
-        for _ in range(workers + 1):
-            submit()
-        while pending:
-            r = pending.popleft().result()
-            seg = segs[r.index]
-            tries = 0
-            while r.short_of and seg.read_from_ns is not None and tries < 4:
-                # the lead-in held a gap: fewer valid revolutions than the wheel stage's
-                # window before the segment; read further back, in this process's turn
-                seg = longer_lead(seg, lat, r.short_of)
-                r = pool.submit(process_segment, path, cfg, settings, seg, name,
-                                _part(parts, "profile", seg, profile),
-                                _part(parts, "rerun", seg, rrd), batch_frames).result()
-                tries += 1
-            submit()
-            yield r
+def start_workers(pool: ProcessPoolExecutor, workers: int) -> threading.Thread:
+    """Start the pool's processes in a thread (a no-op task each): ``submit`` starts a
+    process and waits for the forkserver, which imports the chain first (a second or
+    more), so this process reads the run meanwhile."""
+    th = threading.Thread(target=lambda: [pool.submit(_ready) for _ in range(workers)],
+                          name="corrmeas-workers-start", daemon=True)
+    th.start()
+    return th
+
+
+def parallel_latches(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig, workers: int,
+                     starting: threading.Thread | None = None) -> Latches:
+    """The latch pass in parts (windows of log time, :func:`~corrmeas.segments.latch_rows`),
+    joined in order: this process reads them from the first while the workers start
+    (``starting``), then the rest are queued to the pool from the last and this process
+    goes on taking them from the first, each one whose task it can still cancel (not yet
+    picked up). One pass here if the run has no statistics to cut it by; raises
+    :class:`DamagedChunkError` if a window cannot be read."""
+    from corrmeas.segments import LatchRows, latch_rows, latch_windows, latches_of, read_latches
+
+    windows = latch_windows(path, 4 * workers)
+    if windows is None:
+        return read_latches(path, cfg)
+    parts: list[LatchRows] = []
+    futures: dict[int, Future[LatchRows]] = {}
+    try:
+        while starting is not None and starting.is_alive() and len(parts) < len(windows):
+            parts.append(latch_rows(path, *windows[len(parts)]))
+        rest = range(len(parts), len(windows))
+        futures = {k: pool.submit(latch_rows, path, *windows[k]) for k in reversed(rest)}
+        for k in rest:
+            f = futures[k]
+            parts.append(latch_rows(path, *windows[k]) if f.cancel() else f.result())
+    except Exception as err:  # any codec's error on a damaged chunk (zstd, lz4, CRC)
+        for f in futures.values():
+            f.cancel()
+        raise DamagedChunkError(str(err)) from err
+    return latches_of(parts, cfg, path)
+
+
+class DamagedChunkError(Exception):
+    """A chunk of an indexed MCAP run could not be read (a flipped byte: the codec's or
+    the CRC's error): the run is then read once, up to the damage, into a clean copy."""
+
+
+def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
+                 settings: PipelineSettings | None, segs: list[Segment], lat: Latches,
+                 workers: int, name: str, parts: Path, profile: bool, rrd: bool,
+                 batch_frames: int) -> Any:
+    """Process the segments on the pool's ``workers`` processes; yield their results in
+    order. At most ``workers + 1`` segments are in flight (memory: that many segments'
+    results)."""
+    pending: deque[Future[SegmentResult]] = deque()
+    todo = iter(segs)
+
+    def submit() -> None:
+        seg = next(todo, None)
+        if seg is not None:
+            pending.append(pool.submit(
+                process_segment, path, cfg, settings, seg, name,
+                _part(parts, "profile", seg, profile), _part(parts, "rerun", seg, rrd),
+                batch_frames))
+
+    for _ in range(workers + 1):
+        submit()
+    while pending:
+        r = pending.popleft().result()
+        seg = segs[r.index]
+        tries = 0
+        while r.short_of and seg.read_from_ns is not None and tries < 4:
+            # the lead-in held a gap: fewer valid revolutions than the wheel stage's
+            # window before the segment; read further back, in this process's turn
+            seg = longer_lead(seg, lat, r.short_of)
+            r = pool.submit(process_segment, path, cfg, settings, seg, name,
+                            _part(parts, "profile", seg, profile),
+                            _part(parts, "rerun", seg, rrd), batch_frames).result()
+            tries += 1
+        r.retries = tries
+        submit()
+        yield r
 
 
 def new_parts_dir(near: Path | None) -> Path:
@@ -472,11 +563,14 @@ class SplitResult:
 
 def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
                  segment_s: float | None, batch_frames: int, extra: bool = False,
-                 settings: PipelineSettings | None = None) -> SplitResult:
-    """:func:`~corrmeas.offline.replay` of an MCAP run over ``workers`` processes."""
+                 settings: PipelineSettings | None = None,
+                 on_segment: Callable[[int, int, float], None] | None = None) -> SplitResult:
+    """:func:`~corrmeas.offline.replay` of an MCAP run over ``workers`` processes;
+    ``on_segment(done, segments, run_s)`` once the run is cut and after each segment is
+    merged (progress)."""
     import json
 
-    from corrmeas.segments import plan_segments, read_latches
+    from corrmeas.segments import plan_segments
 
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -493,28 +587,40 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     results: list[SegmentResult] = []
     phases: dict[str, float] = {}
     try:
-        path, damage = Path(rec.path), None
-        if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
-            path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
-            phases["read once into an MCAP copy"] = time.perf_counter() - t0
-        t_lat = time.perf_counter()
-        lat = read_latches(path, cfg)
-        duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
-        segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
-                             else balanced(duration, SEGMENT_S, workers))
-        phases["latch pass"] = time.perf_counter() - t_lat
-        session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
-                          start_time_ns=rec.start_time_ns, settings=settings)
-        t_run = time.perf_counter()
-        joiners: dict[int, Joiner] = {}
-        for r in run_segments(path, cfg, settings, segs, lat, workers, Path(rec.path).stem,
-                              parts, outputs.profile is not None, outputs.rerun is not None,
-                              batch_frames):
-            merge_into(session, r)
-            for ch, st in r.analysis.items():
-                joiners.setdefault(ch, Joiner()).add(st)
-            results.append(_timings(r))  # the rest is merged: memory stays the session's
-        busy = time.perf_counter() - t_run
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
+            starting = start_workers(pool, workers)  # while the run is read
+            path, damage = Path(rec.path), None
+            if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
+                path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
+                phases["read once into an MCAP copy"] = time.perf_counter() - t0
+            t_lat = time.perf_counter()
+            try:
+                lat = parallel_latches(pool, path, cfg, workers, starting)
+            except DamagedChunkError:  # read once up to the damage, as the serial replay
+                path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
+                lat = parallel_latches(pool, path, cfg, workers, starting)
+            starting.join()
+            duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
+            segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
+                                 else balanced(duration, SEGMENT_S, workers))
+            phases["latch pass (the workers starting)"] = time.perf_counter() - t_lat
+            session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
+                              start_time_ns=rec.start_time_ns, settings=settings)
+            t_run = time.perf_counter()
+            joiners: dict[int, Joiner] = {}
+            spans = segment_spans(segs, lat)
+            if on_segment is not None:
+                on_segment(0, len(segs), 0.0)
+            for r in run_segments(pool, path, cfg, settings, segs, lat, workers,
+                                  Path(rec.path).stem, parts, outputs.profile is not None,
+                                  outputs.rerun is not None, batch_frames):
+                merge_into(session, r)
+                for ch, st in r.analysis.items():
+                    joiners.setdefault(ch, Joiner()).add(st)
+                results.append(_timings(r))  # the rest is merged: memory stays the session's
+                if on_segment is not None:
+                    on_segment(len(results), len(segs), sum(spans[: len(results)]))
+            busy = time.perf_counter() - t_run
         t_close = time.perf_counter()
         session.pipeline.joined_states = {ch: j.state() for ch, j in joiners.items()}
         summary = session.close(damage=damage)
@@ -534,6 +640,14 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     return SplitResult(summary, list(session.findings), list(session.seen_by),
                        list(session.grinding), report, points, results,
                        time.perf_counter() - t0 - busy, phases, damage)
+
+
+def segment_spans(segs: list[Segment], lat: Latches) -> list[float]:
+    """Each segment's own seconds of run (from its first latch to the next one's; the
+    first from the run's first latch, the last to its last)."""
+    t0, t1 = int(lat.time_ns[0]), int(lat.time_ns[-1])
+    return [((t1 if s.time_to_ns is None else s.time_to_ns)
+             - (t0 if s.time_from_ns is None else s.time_from_ns)) / 1e9 for s in segs]
 
 
 def balanced(duration_s: float, segment_s: float, workers: int) -> float:

@@ -30,6 +30,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -138,9 +139,12 @@ def lead_out(cfg: RunConfig, s: PipelineSettings) -> tuple[float, float]:
     return seconds, (plan.after + plan.block) * s.dx_m + 2 * offsets + 20.0
 
 
+LatchRows = tuple[list[NDArray[np.int64]], list[NDArray[np.uint8]]]
+
+
 def read_latches(path: Path, cfg: RunConfig) -> Latches:
-    """One pass over the run's frames for its odometer latches (the only serial reading
-    the split needs)."""
+    """One pass over the run's frames for its odometer latches (the split's one reading
+    of the whole run; :func:`latch_rows` reads it in parts, in parallel)."""
     t: list[NDArray[np.int64]] = []
     rows: list[NDArray[np.uint8]] = []
     try:
@@ -151,6 +155,43 @@ def read_latches(path: Path, cfg: RunConfig) -> Latches:
                 rows.append(sel.payloads)
     except DamagedLogError:
         pass  # the segments cover what precedes the damage; each worker finds it too
+    return latches_of([(t, rows)], cfg, path)
+
+
+def latch_windows(path: Path, n: int) -> list[tuple[int | None, int | None]] | None:
+    """``n`` consecutive windows of message log time that cover the MCAP run (the first
+    open before, the last after), from its summary's statistics; None without them."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    st = None if summary is None else summary.statistics
+    if st is None or st.message_count == 0 or n < 2:
+        return None
+    a, b = int(st.message_start_time), int(st.message_end_time)
+    cuts = [a + (b - a) * k // n for k in range(1, n)]
+    edges: list[int | None] = [None, *cuts, None]
+    return [(edges[k], edges[k + 1]) for k in range(n)]
+
+
+def latch_rows(path: Path, start_ns: int | None, end_ns: int | None) -> LatchRows:
+    """The odometer frames (times, payloads) of the messages whose log time is in
+    ``[start_ns, end_ns)``, read through the chunk index: one part of the latch pass (in
+    a worker; :func:`latches_of` joins the parts in order)."""
+    t: list[NDArray[np.int64]] = []
+    rows: list[NDArray[np.uint8]] = []
+    for batch in mcap_window(path, start_ns, end_ns, 1 << 16):
+        sel = select_payloads(batch, _ODO_ID, _ODO_LEN)
+        if sel.timestamp_ns.size:
+            t.append(sel.timestamp_ns)
+            rows.append(sel.payloads)
+    return t, rows
+
+
+def latches_of(parts: list[LatchRows], cfg: RunConfig, path: Path) -> Latches:
+    """The latches from the odometer frames read (the parts in log-time order)."""
+    t = [x for p in parts for x in p[0]]
+    rows = [x for p in parts for x in p[1]]
     if not t:
         raise LogFormatError(f"{path}: no odometer latches to split the run by")
     o = dbc.decode_odometer(np.concatenate(rows))
@@ -181,6 +222,7 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
     in_s, in_m = lead_in(cfg, s)
     out_s, out_m = lead_out(cfg, s)
     dx = s.dx_m
+    block = Plan.make(s.analysis, dx, cfg.vehicle.circumference_m).block
     offsets = max((abs(cfg.offset_m(c.index)) for c in cfg.channels), default=0.0)
     exact = 0
     segs: list[Segment] = []
@@ -194,7 +236,11 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
             own_from = math.ceil(start_m / dx - 1e-9)
             sample_from = int(lat.sample_index[a])
             time_from = int(lat.time_ns[a])
-            by_m = max(0, int(np.searchsorted(lat.reached_m, start_m - in_m, side="right")) - 1)
+            # the lead-in's metres hold a whole analysis block before the segment: the
+            # block the segment's first owned point lies in begins only so far before it
+            need_m = in_m - (block - own_from % block) * dx
+            by_m = max(0, int(np.searchsorted(lat.reached_m, start_m - need_m,
+                                              side="right")) - 1)
             # the seconds before the metres: the geometry is the run's when they begin
             first = max(0, int(np.searchsorted(lat.time_ns, int(lat.time_ns[by_m])
                                                - round(in_s * 1e9))) - 1)
@@ -210,7 +256,10 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
             own_to = math.ceil(end_m / dx - 1e-9)
             sample_to = int(lat.sample_index[b])
             time_to = int(lat.time_ns[b])
-            by_m = int(np.searchsorted(lat.reached_m, end_m + out_m))
+            # (and the lead-out's a whole block after it: the block the last owned
+            # point lies in ends so far after the segment's end)
+            by_m = int(np.searchsorted(lat.reached_m,
+                                       end_m + out_m - (block - (-own_to) % block) * dx))
             by_s = int(np.searchsorted(lat.time_ns, time_to + round(out_s * 1e9)))
             last = max(by_m, by_s)
             read_to = None if last >= lat.time_ns.size else int(lat.time_ns[last])
@@ -223,8 +272,11 @@ def plan_segments(lat: Latches, cfg: RunConfig, s: PipelineSettings,
 def mcap_window(path: Path, start_ns: int | None, end_ns: int | None,
                 frames: int) -> Iterator[np.ndarray]:
     """The run's frame batches whose message log time is in ``[start_ns, end_ns)``, read
-    through the MCAP chunk index (``mcap``'s ``iter_messages(start_time, end_time)``),
+    through the MCAP chunk index (``mcap``'s ``iter_messages``: ``starting_at`` and
+    ``ending_before``, or the ``start_time``/``end_time`` of versions before them),
     joined into batches of at least ``frames`` frames."""
+    import inspect
+
     from mcap.reader import make_reader
 
     from corrmeas.protocol.logformat import BATCH_ENCODING
@@ -233,8 +285,11 @@ def mcap_window(path: Path, start_ns: int | None, end_ns: int | None,
     n = 0
     with path.open("rb") as f:
         reader = make_reader(f)
-        for _, channel, msg in reader.iter_messages(start_time=start_ns, end_time=end_ns,
-                                                    log_time_order=True):
+        names = inspect.signature(reader.iter_messages).parameters
+        window: dict[str, Any] = (
+            {"starting_at": start_ns, "ending_before": end_ns} if "starting_at" in names
+            else {"start_time": start_ns, "end_time": end_ns})
+        for _, channel, msg in reader.iter_messages(**window, log_time_order=True):
             if channel.message_encoding != BATCH_ENCODING:
                 continue
             b = np.frombuffer(msg.data, dtype=FRAME_DTYPE)

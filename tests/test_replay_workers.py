@@ -12,6 +12,7 @@ recording, the geometry of every segment in it).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import os
 from pathlib import Path
@@ -94,6 +95,29 @@ def test_the_features_lie_across_the_segment_borders(run: Path) -> None:
     assert any(abs(b - GAP_S[1]) < 0.02 for b in borders_s)
 
 
+def test_the_latch_pass_in_parts_equals_one_pass(run: Path) -> None:
+    """The latch pass shared between the parent and the workers (windows of log time)
+    gives the one-pass latches, every array; and the windows cover the run once."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from corrmeas.parallel import _context, parallel_latches
+    from corrmeas.segments import latch_windows
+
+    cfg = configuration(open_recording(run), None)
+    one = read_latches(run, cfg)
+    windows = latch_windows(run, 8)
+    assert windows is not None
+    assert len(windows) == 8
+    assert windows[0][0] is None
+    assert windows[-1][1] is None
+    assert all(windows[k][1] == windows[k + 1][0] for k in range(7))
+    with ProcessPoolExecutor(max_workers=2, mp_context=_context()) as pool:
+        parts = parallel_latches(pool, run, cfg, 2)
+    assert one.time_ns.size > 1000
+    for name in ("time_ns", "sample_index", "count", "pulses", "distance_m", "reached_m"):
+        assert np.array_equal(getattr(one, name), getattr(parts, name)), name
+
+
 def test_two_workers_give_the_serial_result(run: Path, serial: dict[str, object],
                                             tmp_path: Path) -> None:
     """``corrmeas replay RUN --workers 2`` against the serial replay, every output."""
@@ -164,7 +188,16 @@ def test_three_workers_give_the_serial_result(run: Path, tmp_path: Path,
         return longer(seg, lat, short)
 
     monkeypatch.setattr(corrmeas.parallel, "longer_lead", spy)
-    b = replay(run, settings=s, workers=3, segment_s=SEGMENT_S, profile=tmp_path / "b.parquet")
+    progress: list[tuple[int, int, float]] = []
+    b = replay(run, settings=s, workers=3, segment_s=SEGMENT_S, profile=tmp_path / "b.parquet",
+               on_segment=lambda *a: progress.append(a))
+    # the progress display's calls: once cut, then each segment merged, up to the run's end
+    assert [(d, n) for d, n, _ in progress] == [(k, 5) for k in range(6)]
+    seconds = [r for _, _, r in progress]
+    assert seconds[0] == 0.0
+    assert all(x < y for x, y in itertools.pairwise(seconds))
+    lat = read_latches(run, configuration(open_recording(run), None))
+    assert seconds[-1] == pytest.approx((lat.time_ns[-1] - lat.time_ns[0]) / 1e9, abs=1e-6)
     assert retried
     assert all(0 < n <= 24 for n in retried)
     assert_same_findings(a, b)
@@ -217,6 +250,25 @@ def test_a_damaged_run_is_split_up_to_the_damage(run: Path, tmp_path: Path) -> N
     s = _short_lead()
     a = replay(cut, settings=s)
     b = replay(cut, settings=s, workers=2, segment_s=SEGMENT_S)
+    assert a.damage is not None
+    assert b.damage == a.damage
+    assert a.summary.distance_m > 400.0
+    assert_same_findings(a, b)
+    assert a.summary.irregularities == b.summary.irregularities
+
+
+def test_a_run_with_a_damaged_chunk_is_split_up_to_the_damage(run: Path,
+                                                              tmp_path: Path) -> None:
+    """An MCAP run whose index is whole but one chunk is damaged (a flipped byte): the
+    latch pass meets it, the run is read once up to the damage into a clean copy, and the
+    split gives the serial replay's damage and findings."""
+    bad = tmp_path / "flip.mcap"
+    data = bytearray(run.read_bytes())
+    data[int(len(data) * 0.7)] ^= 0xFF
+    bad.write_bytes(bytes(data))
+    s = _short_lead()
+    a = replay(bad, settings=s)
+    b = replay(bad, settings=s, workers=2, segment_s=SEGMENT_S)
     assert a.damage is not None
     assert b.damage == a.damage
     assert a.summary.distance_m > 400.0
