@@ -25,6 +25,7 @@ Usage: ``python benchmarks/live.py [--minutes 60] [--window-s 300] [--corrugated
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing as mp
 import os
 import resource
@@ -43,7 +44,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from replay import SCENARIO
 
+from corrmeas import gcpause
 from corrmeas.cli import LIVE_RERUN_FLUSH_S
+from corrmeas.pipeline import PipelineSettings
 from corrmeas.protocol.logformat import RunWriter
 from corrmeas.session import Outputs, Session, live_settings
 from corrmeas.sinks.rerun_sink import RerunTarget
@@ -155,6 +158,10 @@ class Window:
     sender_lag_s: float
     lost: int  # the decoder's frames_lost (gaps in the sample counters) in the window
     not_analysed: int  # so far: frames the capture dropped from processing (overload)
+    feed_p99_s: float = float("nan")  # one batch's processing (Session.feed), wall time
+    age_p99_s: float = float("nan")  # a batch's oldest frame, kernel arrival → feed start
+    gc_max_s: float = 0.0  # the collector's longest pass (any generation)
+    gc_full: int = 0  # full (generation 2) passes
     traced_b: int = -1
 
 
@@ -170,6 +177,9 @@ class Meter:
     capture: LiveCapture
     lost: Any  # () -> the decoder's frames_lost so far
     latencies: list[tuple[float, float]] = field(default_factory=list)  # (time, latency)
+    feeds: list[float] = field(default_factory=list)  # each batch's Session.feed (s)
+    ages: list[float] = field(default_factory=list)  # each batch's oldest frame's age (s)
+    gc: gcpause.GcPauses = field(default_factory=lambda: gcpause.GcPauses().start())
     windows: list[Window] = field(default_factory=list)
     rss_at_10min_b: int = 0
     _peak: int = 0
@@ -196,6 +206,11 @@ class Meter:
         cpu = _cpu_s()
         sent, received = int(self.sent.value), self.capture.stats.frames_received
         lost = int(self.lost())
+        feeds = np.array(self.feeds or [np.nan])
+        ages = np.array(self.ages or [np.nan])
+        self.feeds.clear()
+        self.ages.clear()
+        passes = self.gc.take()
         import tracemalloc
 
         w = Window(end_s=now - self.t0, p50_s=float(np.percentile(lat, 50)),
@@ -206,6 +221,9 @@ class Meter:
                    cpu=(cpu - self._cpu0) / (now - self._wall0),
                    size_b=sum(p.stat().st_size for p in self.files if p.exists()),
                    load=os.getloadavg()[0], sender_lag_s=float(self.lag.value),
+                   feed_p99_s=float(np.percentile(feeds, 99)),
+                   age_p99_s=float(np.percentile(ages, 99)),
+                   gc_max_s=max(p.max_s for p in passes), gc_full=passes[2].count,
                    traced_b=tracemalloc.get_traced_memory()[0]
                    if tracemalloc.is_tracing() else -1)
         self.windows.append(w)
@@ -217,7 +235,8 @@ class Meter:
 
 HEADER = ("| window | end (min) | p50 (ms) | p99 (ms) | max (ms) | sent | lost | RSS (MB) "
           "| RSS peak (MB) | CPU (cores) | recording (MB) | load 1 min | sender late (ms) "
-          "| not analysed (so far) |")
+          "| not analysed (so far) | batch age p99 (ms) | feed p99 (ms) | GC longest (ms) "
+          "| GC full passes |")
 
 
 def _print_window(i: int, w: Window) -> None:
@@ -228,7 +247,9 @@ def _print_window(i: int, w: Window) -> None:
     print(f"| {i} | {w.end_s / 60:.1f} | {w.p50_s * 1e3:.0f} | {w.p99_s * 1e3:.0f} "
           f"| {w.max_s * 1e3:.0f} | {w.sent} | {w.lost} | {w.rss_b / 1e6:.0f} "
           f"| {w.rss_peak_b / 1e6:.0f} | {w.cpu:.2f} | {w.size_b / 1e6:.0f} "
-          f"| {w.load:.2f} | {w.sender_lag_s * 1e3:.0f} | {w.not_analysed} |{traced}",
+          f"| {w.load:.2f} | {w.sender_lag_s * 1e3:.0f} | {w.not_analysed} "
+          f"| {w.age_p99_s * 1e3:.0f} | {w.feed_p99_s * 1e3:.0f} | {w.gc_max_s * 1e3:.1f} "
+          f"| {w.gc_full} |{traced}",
           flush=True)
 
 
@@ -301,7 +322,8 @@ def _instrument(session: Session, meter: Meter, fs: float) -> None:
 
 
 def run(seconds: float, window_s: float, *, corrugated: bool, port: int,
-        wheels: bool = False) -> Meter:
+        wheels: bool = False, batch_s: float | None = None, smoothing_s: float | None = None,
+        freeze: bool = True) -> Meter:
     text = scenario_text(seconds, corrugated)
     sc = parse_scenario(text, where="live benchmark")
     ctx = mp.get_context("spawn")  # a fresh interpreter: the sender's memory is its own
@@ -317,21 +339,34 @@ def run(seconds: float, window_s: float, *, corrugated: bool, port: int,
     with tempfile.TemporaryDirectory() as tmp:
         mcap, rrd = Path(tmp) / "live.mcap", Path(tmp) / "live.rrd"
         rec = RunWriter(mcap, config_toml=sc.config_toml, fsync=False)
-        cap = LiveCapture(rx, rec).start()
+        cap = LiveCapture(rx, rec, **({} if batch_s is None else {"batch_s": batch_s}))
+        settings = None if wheels else live_settings()
+        if smoothing_s is not None:
+            settings = dataclasses.replace(settings or PipelineSettings(),
+                                           odometer_smoothing_s=smoothing_s)
         session = Session(sc.config, Outputs(rerun=RerunTarget(rrd=rrd, footer=False),
                                              rerun_flush_s=LIVE_RERUN_FLUSH_S,
                                              analysis_thread=True),
-                          source="udp_multicast bus", settings=None if wheels else live_settings())
+                          source="udp_multicast bus", settings=settings)
         meter = Meter(t0=t0, window_s=window_s, files=(mcap, rrd), sent=sent, lag=lag, capture=cap,
                       lost=lambda: session.pipeline.log.summary()["frames_lost"])
         _instrument(session, meter, sc.fs_hz)
+        frozen = gcpause.settle() if freeze else 0  # as corrmeas live does, before the data
+        cap.start()
         print(f"sender pid {proc.pid}, ingest pid {os.getpid()}; {seconds / 60:g} min, "
               f"windows of {window_s:g} s, {'corrugated' if corrugated else 'one patch'}, "
-              f"udp_multicast {GROUP}:{port}; {os.cpu_count()} cores, "
+              f"udp_multicast {GROUP}:{port}; capture batches {cap.batch_s:g} s, odometer "
+              f"smoothing {session.pipeline.settings.odometer_smoothing_s:g} s, "
+              f"{frozen} objects frozen; {os.cpu_count()} cores, "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}", flush=True)
         for batch in cap.batches(poll_s=0.1):
             if batch.size:
+                t_feed = time.monotonic()
+                # the frames' timestamps are the kernel's receive times (udp_multicast
+                # asks for SO_TIMESTAMPNS; Unix epoch)
+                meter.ages.append(time.time() - int(batch["timestamp_ns"].min()) * 1e-9)
                 session.feed(batch)
+                meter.feeds.append(time.monotonic() - t_feed)
             meter.sample()
             if not proc.is_alive() and time.monotonic() - cap.last_frame_wall_s > 1.0:
                 cap.stop()
@@ -359,13 +394,21 @@ def main() -> None:
                     help="take the wheels out of the rail as replay does (corrmeas live does not)")
     ap.add_argument("--tracemalloc", action="store_true",
                     help="also report the Python heap (tracemalloc; slows the ingest)")
+    ap.add_argument("--batch-s", type=float, default=None,
+                    help="the capture's batch length (default: LiveCapture's)")
+    ap.add_argument("--smoothing-s", type=float, default=None,
+                    help="the odometer's smoothing window (default: live_settings()')")
+    ap.add_argument("--no-gc-freeze", action="store_true",
+                    help="leave the start-up's objects to the collector (corrmeas live "
+                         "freezes them: corrmeas.gcpause.settle)")
     args = ap.parse_args()
     if args.tracemalloc:
         import tracemalloc
 
         tracemalloc.start()
     meter = run(args.minutes * 60.0, args.window_s, corrugated=args.corrugated,
-                port=args.port, wheels=args.wheels)
+                port=args.port, wheels=args.wheels, batch_s=args.batch_s,
+                smoothing_s=args.smoothing_s, freeze=not args.no_gc_freeze)
     for line in verdicts(meter.windows, meter.rss_at_10min_b):
         print(line, flush=True)
 

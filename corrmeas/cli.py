@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
-from corrmeas import __version__, allocator
+from corrmeas import __version__, allocator, gcpause
 from corrmeas.argtypes import positive as positive_float
 from corrmeas.errors import (
     EXIT_DAMAGED,
@@ -287,7 +287,11 @@ def _cmd_live(args: argparse.Namespace) -> int:
         allocator.tune()
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}",
                           start_time_ns=time.time_ns(), settings=live_settings())
-    capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args)).start()
+    capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args))
+    # the start-up's objects out of the collector's full passes (each walked them all:
+    # 170-520 ms with the geometry path stopped; corrmeas.gcpause)
+    gcpause.settle()
+    capture.start()
 
     # SIGTERM / Ctrl-C ask for a stop: the batch in hand is finished, what is queued is
     # still processed, the files are closed. (Raising inside Session.feed would leave a
@@ -325,6 +329,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
                     session.feed(batch)
     finally:
         capture.stop()
+        gcpause.release()
         with contextlib.suppress(Exception):
             capture.bus.shutdown()
         if recorder is not None:
