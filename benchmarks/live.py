@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from replay import SCENARIO
 
 from corrmeas import gcpause
-from corrmeas.cli import LIVE_RERUN_FLUSH_S
+from corrmeas.cli import LIVE_BATCH_S, LIVE_RERUN_FLUSH_S
 from corrmeas.pipeline import PipelineSettings
 from corrmeas.protocol.logformat import RunWriter
 from corrmeas.session import Outputs, Session, live_settings
@@ -339,7 +339,7 @@ def run(seconds: float, window_s: float, *, corrugated: bool, port: int,
     with tempfile.TemporaryDirectory() as tmp:
         mcap, rrd = Path(tmp) / "live.mcap", Path(tmp) / "live.rrd"
         rec = RunWriter(mcap, config_toml=sc.config_toml, fsync=False)
-        cap = LiveCapture(rx, rec, **({} if batch_s is None else {"batch_s": batch_s}))
+        cap = LiveCapture(rx, rec, batch_s=LIVE_BATCH_S if batch_s is None else batch_s)
         settings = None if wheels else live_settings()
         if smoothing_s is not None:
             settings = dataclasses.replace(settings or PipelineSettings(),
@@ -352,6 +352,7 @@ def run(seconds: float, window_s: float, *, corrugated: bool, port: int,
                       lost=lambda: session.pipeline.log.summary()["frames_lost"])
         _instrument(session, meter, sc.fs_hz)
         frozen = gcpause.settle() if freeze else 0  # as corrmeas live does, before the data
+        meter.gc.take()  # (settle's own pass is before the data: not the run's)
         cap.start()
         print(f"sender pid {proc.pid}, ingest pid {os.getpid()}; {seconds / 60:g} min, "
               f"windows of {window_s:g} s, {'corrugated' if corrugated else 'one patch'}, "
@@ -395,7 +396,7 @@ def main() -> None:
     ap.add_argument("--tracemalloc", action="store_true",
                     help="also report the Python heap (tracemalloc; slows the ingest)")
     ap.add_argument("--batch-s", type=float, default=None,
-                    help="the capture's batch length (default: LiveCapture's)")
+                    help=f"the capture's batch length (default: corrmeas live's, {LIVE_BATCH_S} s)")
     ap.add_argument("--smoothing-s", type=float, default=None,
                     help="the odometer's smoothing window (default: live_settings()')")
     ap.add_argument("--no-gc-freeze", action="store_true",

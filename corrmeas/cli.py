@@ -221,10 +221,16 @@ def _open_bus(args: argparse.Namespace) -> Any:
     return bus
 
 
-LIVE_RERUN_FLUSH_S = 0.05
+LIVE_BATCH_S = 0.05
+"""Live: the capture hands on a batch at least this often (``LiveCapture.batch_s``). A
+batch's oldest frame waits this long before it is processed, so it is a term of the
+latency budget (docs/processing.md); each batch also costs fixed work per channel and
+stage: measured in process, 0.106 cores at 0.1 s, 0.12–0.16 at 0.05 s."""
+
+LIVE_RERUN_FLUSH_S = 0.025
 """Live: the geometry and bands reach Rerun (file or viewer) at least this often; shorter
-than the capture's batches (``LiveCapture.batch_s``, 0.1 s), so every batch's geometry is
-flushed when it is processed, not one batch later."""
+than the capture's batches (:data:`LIVE_BATCH_S`), so every batch's geometry is flushed
+when it is processed, not one batch later."""
 
 RECEIVE_BUFFER_BYTES = 4 * 2**20
 """Socket receive buffer asked for a SocketCAN bus: about 10 s of 4 ch × 25.6 kHz frames
@@ -287,7 +293,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
         allocator.tune()
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}",
                           start_time_ns=time.time_ns(), settings=live_settings())
-    capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args))
+    capture = LiveCapture(bus, recorder, batch_s=LIVE_BATCH_S,
+                          bus_factory=lambda: _open_bus(args))
     # the start-up's objects out of the collector's full passes (each walked them all:
     # 170-520 ms with the geometry path stopped; corrmeas.gcpause)
     gcpause.settle()

@@ -71,11 +71,23 @@ class _ChannelStats:
     last_chainage: float = math.nan
 
 
+LIVE_ODOMETER_SMOOTHING_S = 0.1
+"""``corrmeas live``'s odometer smoothing (replay: 0.2 s). A position is final once the
+Savitzky–Golay window round it is in: half the window and one latch later, 0.06 s at
+100 Hz latches instead of 0.11 s, a term of the live latency. The cost, measured on
+quantised tacho latches (0.92 m wheel, 1024 pulses, 100 Hz; docs/processing.md): the
+position error's RMS 0.19–0.55 mm instead of 0.10–0.25 mm (under the 1 mm grid step; a
+slow error, a shift of the waves, not a smear), the speed's relative RMS error
+0.03–0.12 % from 15 to 120 km/h instead of 0.005–0.05 % (a wavelength is read wrong by
+as much). Replay keeps the finer 0.2 s."""
+
+
 def live_settings() -> PipelineSettings:
     """The pipeline settings of ``corrmeas live``: the wheels are not taken out of the
-    rail. The stage needs the wheel's phase from an odometer smoothed over 1 s, whose
-    positions are final only half a second after the fact, and its first 64 revolutions
-    wait for their estimate: with it, the live geometry's latency is 0.64 s at p50
+    rail, and the odometer is smoothed over :data:`LIVE_ODOMETER_SMOOTHING_S`. The wheel
+    stage needs the wheel's phase from an odometer smoothed over 1 s, whose positions are
+    final only half a second after the fact, and its first 64 revolutions wait for their
+    estimate: with it, the live geometry's latency is 0.64 s at p50
     (without, 0.25 s; ``benchmarks/live.py --wheels``, 2026-12-21), over the 0.3 s the
     on-board view is held to. Replaying the recorded run gives the rail estimate; the
     on-board view shows the measured geometry (the report says so). Nor do samples wait
@@ -83,7 +95,8 @@ def live_settings() -> PipelineSettings:
     the odometer has placed them."""
     s = PipelineSettings()
     return dataclasses.replace(s, wheels=dataclasses.replace(s.wheels, enabled=False),
-                               filter_chunk=0)  # nothing waits for the filter's pieces
+                               filter_chunk=0,  # nothing waits for the filter's pieces
+                               odometer_smoothing_s=LIVE_ODOMETER_SMOOTHING_S)
 
 
 class Session:

@@ -38,8 +38,10 @@ def test_pauses_are_timed_per_generation_and_taken_afresh():
         gc.collect(0)
         gc.collect(0)
         got = pauses.take()
-        assert got[2].count >= 1 and got[0].count >= 2
-        assert got[2].max_s > 0 and got[2].total_s >= got[2].max_s
+        assert got[2].count >= 1
+        assert got[0].count >= 2
+        assert got[2].max_s > 0
+        assert got[2].total_s >= got[2].max_s
         again = pauses.take()
         assert [s.count for s in again] == [0, 0, 0]
     finally:
