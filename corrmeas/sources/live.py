@@ -86,8 +86,9 @@ class LiveCapture:
         Longest time a frame waits before its batch is handed on. Each batch costs the
         processing a fixed overhead per channel and stage, whatever its size: at 0.1 s a
         4-channel 25.6 kHz ingest takes about a third of the CPU it took at 0.02 s
-        (``benchmarks/live.py``), for at most 0.1 s more latency — the on-board view is
-        flushed every 0.1 s anyway.
+        (``benchmarks/live.py``). ``corrmeas live`` uses 0.05 s
+        (:data:`corrmeas.cli.LIVE_BATCH_S`): the batch is a term of the on-board view's
+        latency, and half of it costs the processing ~0.02–0.05 of a core more.
     bus_factory : callable, optional
         Reopens the bus after repeated errors.
     max_skipped_frames : int
