@@ -90,3 +90,40 @@ def test_live_filter_drops_foreign_ids_no_filter_counts_them(tmp_path, vehicle):
     assert rc == 0
     s = json.loads(report.read_text())["summary"]
     assert s["irregularities"]["unknown_id"] == 5
+
+
+def test_live_freezes_its_start_up_before_the_data_and_thaws_at_the_end(tmp_path, vehicle,
+                                                                        monkeypatch):
+    """The collector's full passes must not walk the start-up's objects during the run
+    (corrmeas.gcpause): frozen before the capture starts, released when the command ends;
+    the capture hands on batches of ``LIVE_BATCH_S``."""
+    import gc
+
+    from corrmeas import gcpause
+    from corrmeas.cli import LIVE_BATCH_S
+    from corrmeas.sources import live as live_mod
+
+    events = []
+    settle, start = gcpause.settle, live_mod.LiveCapture.start
+
+    def settle_spy():
+        n = settle()
+        events.append(("settle", n))
+        return n
+
+    def start_spy(self):
+        events.append(("start", self.batch_s, gc.get_freeze_count()))
+        return start(self)
+
+    monkeypatch.setattr(gcpause, "settle", settle_spy)
+    monkeypatch.setattr(live_mod.LiveCapture, "start", start_spy)
+    fs = CFG.daq.sample_rate_hz
+    frames = framegen.frames({0: np.zeros(int(fs)), 3: np.zeros(int(fs))}, fs, 10.0,
+                             CFG.vehicle.metres_per_pulse)
+    rc = _live(["--vehicle", vehicle, "--rrd", tmp_path / "x.rrd", "--idle-timeout", "1.0"],
+               "live-t3", frames)
+    assert rc == 0
+    assert [e[0] for e in events] == ["settle", "start"]
+    assert events[0][1] > 1000  # the imports' objects at least
+    assert events[1] == ("start", LIVE_BATCH_S, events[0][1])  # frozen while capturing
+    assert gc.get_freeze_count() == 0  # released: the test process' collector as it was
