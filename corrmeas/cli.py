@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
-from corrmeas import __version__, allocator
+from corrmeas import __version__, allocator, gcpause
 from corrmeas.argtypes import positive as positive_float
 from corrmeas.errors import (
     EXIT_DAMAGED,
@@ -241,10 +241,16 @@ def _open_bus(args: argparse.Namespace) -> Any:
     return bus
 
 
-LIVE_RERUN_FLUSH_S = 0.05
+LIVE_BATCH_S = 0.05
+"""Live: the capture hands on a batch at least this often (``LiveCapture.batch_s``). A
+batch's oldest frame waits this long before it is processed, so it is a term of the
+latency budget (docs/processing.md); each batch also costs fixed work per channel and
+stage: measured in process, 0.106 cores at 0.1 s, 0.12–0.16 at 0.05 s."""
+
+LIVE_RERUN_FLUSH_S = 0.025
 """Live: the geometry and bands reach Rerun (file or viewer) at least this often; shorter
-than the capture's batches (``LiveCapture.batch_s``, 0.1 s), so every batch's geometry is
-flushed when it is processed, not one batch later."""
+than the capture's batches (:data:`LIVE_BATCH_S`), so every batch's geometry is flushed
+when it is processed, not one batch later."""
 
 RECEIVE_BUFFER_BYTES = 4 * 2**20
 """Socket receive buffer asked for a SocketCAN bus: about 10 s of 4 ch × 25.6 kHz frames
@@ -307,7 +313,12 @@ def _cmd_live(args: argparse.Namespace) -> int:
         allocator.tune()
         session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}",
                           start_time_ns=time.time_ns(), settings=live_settings())
-    capture = LiveCapture(bus, recorder, bus_factory=lambda: _open_bus(args)).start()
+    capture = LiveCapture(bus, recorder, batch_s=LIVE_BATCH_S,
+                          bus_factory=lambda: _open_bus(args))
+    # the start-up's objects out of the collector's full passes (each walked them all:
+    # 170-520 ms with the geometry path stopped; corrmeas.gcpause)
+    gcpause.settle()
+    capture.start()
 
     # SIGTERM / Ctrl-C ask for a stop: the batch in hand is finished, what is queued is
     # still processed, the files are closed. (Raising inside Session.feed would leave a
@@ -345,6 +356,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
                     session.feed(batch)
     finally:
         capture.stop()
+        gcpause.release()
         with contextlib.suppress(Exception):
             capture.bus.shutdown()
         if recorder is not None:
