@@ -12,10 +12,12 @@ Per window (``--window-s``, default 300 s) it prints, flushed at once so a parti
 readable: the latency from a sample's scheduled arrival to its geometry in the flushed
 ``.rrd`` (p50, p99, max), frames sent / received / lost, this process's resident memory
 (``VmRSS`` from ``/proc/self/status``, at the window's end and its peak), its CPU share
-(user + system time over wall time, in cores), the recording's size (MCAP + ``.rrd``)
-and the load average. At the end: whether each stays flat (targets: p99 <= 300 ms in
-every window and at most 20 % above the first window's; RSS within 10 % of its value at
-10 minutes and under 1 GB; no frame lost) and a projection to 8 hours from the slopes of
+(user + system time over wall time, in cores), the recording's size (MCAP + ``.rrd``),
+the load average and the CPU the hypervisor took from the machine in the window (``steal``
+in ``/proc/stat``, in cores: a stall of every thread that no process here caused). At the
+end: whether each stays flat (targets: p99 <= 300 ms in every window and at most 20 %
+above the first window's; RSS within 10 % of its value at 10 minutes and under 1 GB; no
+frame lost) and a projection to 8 hours from the slopes of
 a straight line fitted through the windows after the first.
 
 Usage: ``python benchmarks/live.py [--minutes 60] [--window-s 300] [--corrugated]
@@ -163,6 +165,7 @@ class Window:
     gc_max_s: float = 0.0  # the collector's longest pass (any generation)
     gc_full: int = 0  # full (generation 2) passes
     traced_b: int = -1
+    steal: float = float("nan")  # the machine's CPU taken by the hypervisor, cores (all CPUs)
 
 
 @dataclass
@@ -185,6 +188,7 @@ class Meter:
     _peak: int = 0
     _cpu0: float = field(default_factory=_cpu_s)
     _wall0: float = field(default_factory=time.monotonic)
+    _steal0: float = field(default_factory=lambda: _steal_s())
     _sent0: int = 0
     _received0: int = 0
     _lost0: int = 0
@@ -204,6 +208,7 @@ class Meter:
         lat = np.array([v for t, v in self.latencies if t >= start] or [np.nan])
         self.latencies.clear()
         cpu = _cpu_s()
+        steal = _steal_s()
         sent, received = int(self.sent.value), self.capture.stats.frames_received
         lost = int(self.lost())
         feeds = np.array(self.feeds or [np.nan])
@@ -225,9 +230,10 @@ class Meter:
                    age_p99_s=float(np.percentile(ages, 99)),
                    gc_max_s=max(p.max_s for p in passes), gc_full=passes[2].count,
                    traced_b=tracemalloc.get_traced_memory()[0]
-                   if tracemalloc.is_tracing() else -1)
+                   if tracemalloc.is_tracing() else -1,
+                   steal=(steal - self._steal0) / (now - self._wall0))
         self.windows.append(w)
-        self._peak, self._cpu0, self._wall0 = 0, cpu, now
+        self._peak, self._cpu0, self._wall0, self._steal0 = 0, cpu, now, steal
         self._sent0, self._received0, self._lost0 = sent, received, lost
         self.lag.value = 0.0
         _print_window(len(self.windows), w)
@@ -236,7 +242,7 @@ class Meter:
 HEADER = ("| window | end (min) | p50 (ms) | p99 (ms) | max (ms) | sent | lost | RSS (MB) "
           "| RSS peak (MB) | CPU (cores) | recording (MB) | load 1 min | sender late (ms) "
           "| not analysed (so far) | batch age p99 (ms) | feed p99 (ms) | GC longest (ms) "
-          "| GC full passes |")
+          "| GC full passes | steal (cores) |")
 
 
 def _print_window(i: int, w: Window) -> None:
@@ -249,8 +255,19 @@ def _print_window(i: int, w: Window) -> None:
           f"| {w.rss_peak_b / 1e6:.0f} | {w.cpu:.2f} | {w.size_b / 1e6:.0f} "
           f"| {w.load:.2f} | {w.sender_lag_s * 1e3:.0f} | {w.not_analysed} "
           f"| {w.age_p99_s * 1e3:.0f} | {w.feed_p99_s * 1e3:.0f} | {w.gc_max_s * 1e3:.1f} "
-          f"| {w.gc_full} |{traced}",
+          f"| {w.gc_full} | {w.steal:.3f} |{traced}",
           flush=True)
+
+
+def _steal_s() -> float:
+    """CPU seconds the hypervisor has taken from this machine's processors since boot (the
+    ``steal`` column of ``/proc/stat``): a stall of every thread with the machine idle."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def _slope(ws: list[Window], values: list[float]) -> float:
