@@ -241,31 +241,24 @@ def test_a_can_log_is_read_once_and_split(run: Path, tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # the copy is gone
 
 
-def test_a_damaged_run_is_split_up_to_the_damage(run: Path, tmp_path: Path) -> None:
-    """An MCAP run cut short (no footer, no chunk index): processed up to the damage, as
-    the serial replay does, and the damage reported the same."""
-    cut = tmp_path / "cut.mcap"
-    data = run.read_bytes()
-    cut.write_bytes(data[: int(len(data) * 0.8)])
-    s = _short_lead()
-    a = replay(cut, settings=s)
-    b = replay(cut, settings=s, workers=2, segment_s=SEGMENT_S)
-    assert a.damage is not None
-    assert b.damage == a.damage
-    assert a.summary.distance_m > 400.0
-    assert_same_findings(a, b)
-    assert a.summary.irregularities == b.summary.irregularities
+def _cut(data: bytes) -> bytes:
+    return data[: int(len(data) * 0.8)]
 
 
-def test_a_run_with_a_damaged_chunk_is_split_up_to_the_damage(run: Path,
-                                                              tmp_path: Path) -> None:
-    """An MCAP run whose index is whole but one chunk is damaged (a flipped byte): the
-    latch pass meets it, the run is read once up to the damage into a clean copy, and the
-    split gives the serial replay's damage and findings."""
-    bad = tmp_path / "flip.mcap"
-    data = bytearray(run.read_bytes())
-    data[int(len(data) * 0.7)] ^= 0xFF
-    bad.write_bytes(bytes(data))
+def _flip(data: bytes) -> bytes:
+    out = bytearray(data)
+    out[int(len(out) * 0.7)] ^= 0xFF
+    return bytes(out)
+
+
+@pytest.mark.parametrize("damage", [_cut, _flip], ids=["cut-short", "damaged-chunk"])
+def test_a_damaged_run_is_split_up_to_the_damage(run: Path, tmp_path: Path, damage) -> None:
+    """An MCAP run cut short (no footer, no chunk index), or whose index is whole but one
+    chunk is damaged (a flipped byte: the latch pass meets it, the run is read once up to
+    the damage into a clean copy): processed up to the damage, as the serial replay does,
+    with the same damage reported and the same findings."""
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(damage(run.read_bytes()))
     s = _short_lead()
     a = replay(bad, settings=s)
     b = replay(bad, settings=s, workers=2, segment_s=SEGMENT_S)
