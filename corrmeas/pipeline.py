@@ -246,6 +246,10 @@ class _Register:
     def order(self) -> list[str]:
         return list(self.models)
 
+    def name_at(self, chainage_m: float) -> str:
+        """The name of the track model in force at one chainage (NaN → default)."""
+        return self.order[int(self.codes(np.array([chainage_m]))[0])]
+
 
 class _ChannelChain:
     """One accelerometer channel from reassembled samples to geometry on the grid.
@@ -684,8 +688,7 @@ class Pipeline:
         lower_edge = sec.level_wavelength_m / 10.0 ** 0.05
         cut = lower_edge < short * (1 - 1e-9)
         levels = np.where(cut, np.nan, sec.level_db) if cut.any() else sec.level_db
-        table = self.support_tables[self.register.order[int(
-            self.register.codes(np.array([sec.chainage_m]))[0])]]
+        table = self.support_tables[self.register.name_at(sec.chainage_m)]
         excess = None
         if table is not None:
             # the sleeper-passing sidebands' share of each band, out of the level
@@ -729,8 +732,7 @@ class Pipeline:
     def _is_sleeper_passing(self, f: Finding) -> bool:
         """:func:`~corrmeas.analysis.findings.is_sleeper_passing` with the sleeper spacing
         of the track model in force at the finding."""
-        model = self.register.models[self.register.order[int(
-            self.register.codes(np.array([f.chainage_m]))[0])]]
+        model = self.register.models[self.register.name_at(f.chainage_m)]
         return is_sleeper_passing(f, model.sleeper_spacing_m)
 
     def _chainage(self, sample_index: NDArray[np.int64], final: bool) -> NDArray[np.float64]:
