@@ -48,6 +48,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 LOGS = ("tram-urban", "mainline-fast")
 LATCH = "latch pass (the workers starting)"  # the phase's name in SplitResult.phases_s
+MERGES = "merges (beside the workers, and after the last)"
 
 
 def load() -> str:
@@ -221,11 +222,13 @@ def bench_run(folder: Path, minutes: float) -> Path:
 
 
 def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
-            no_rrd: bool = False) -> None:
+            no_rrd: bool = False, rounds: int = 1) -> None:
     """One run serially against ``--workers N`` (report and .rrd written, as ``corrmeas
     replay`` does; the report only with ``no_rrd``): the ratio, each segment's lead-in and
     lead-out share, the serial fraction, and the speed-up they project for 8 and 16
-    workers."""
+    workers. With ``rounds`` > 1 the two alternate that many times (a shared machine's
+    speed drifts: the same serial replay's CPU time varies by 20-30 % from one minute to
+    the next) and each pair's ratio is printed; the tables below are the last pair's."""
     from corrmeas.offline import configuration, replay
     from corrmeas.parallel import peak_rss_mb, replay_split
     from corrmeas.session import Outputs
@@ -233,21 +236,35 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
     from corrmeas.sources.files import open_recording
 
     out.mkdir()
-    before = load()
-    t, cpu = time.perf_counter(), time.process_time()
-    replay(run, report=out / "serial.json",
-           rerun=None if no_rrd else RerunTarget(rrd=out / "serial.rrd"))
-    t_serial, cpu_serial = time.perf_counter() - t, time.process_time() - cpu
-    mid = load()
     rec = open_recording(run)
     cfg = configuration(rec, None)
-    outputs = Outputs(rerun=None if no_rrd else RerunTarget(rrd=out / "split.rrd"),
-                      report=out / "split.json")
-    t = time.perf_counter()
-    r = replay_split(rec, cfg, outputs, workers=workers, segment_s=segment_s,
-                     batch_frames=16384)
-    t_split = time.perf_counter() - t
+    pairs: list[tuple[float, float, str, str]] = []
+    for k in range(rounds):
+        before = load()
+        t, cpu = time.perf_counter(), time.process_time()
+        replay(run, report=out / f"serial{k}.json",
+               rerun=None if no_rrd else RerunTarget(rrd=out / f"serial{k}.rrd"))
+        t_serial, cpu_serial = time.perf_counter() - t, time.process_time() - cpu
+        mid = load()
+        outputs = Outputs(rerun=None if no_rrd else RerunTarget(rrd=out / f"split{k}.rrd"),
+                          report=out / f"split{k}.json")
+        t = time.perf_counter()
+        r = replay_split(rec, cfg, outputs, workers=workers, segment_s=segment_s,
+                         batch_frames=16384)
+        t_split = time.perf_counter() - t
+        pairs.append((t_serial, t_split, before, mid))
     after = load()
+    if rounds > 1:
+        ratios = sorted(a / b for a, b, _, _ in pairs)
+        print(f"\n{rounds} rounds, serial replay then --workers {workers}, each pair's ratio:")
+        print("| round | serial s | --workers s | ratio | machine before |\n"
+              "| ---: | ---: | ---: | ---: | --- |")
+        for k, (a, b, m0, _) in enumerate(pairs):
+            print(f"| {k + 1} | {a:.1f} | {b:.1f} | {a / b:.2f}x | {m0} |")
+        print(f"median of the pairs' ratios {ratios[len(ratios) // 2]:.2f}x (target >= 1.8x), "
+              f"range {ratios[0]:.2f}-{ratios[-1]:.2f}x; best serial / best split "
+              f"{min(p[0] for p in pairs) / min(p[1] for p in pairs):.2f}x")
+    before, mid = pairs[-1][2], pairs[-1][3]
     segs = r.segments
     wall = sum(s.wall_s for s in segs)
     lead = sum(s.lead_wall_s for s in segs)
@@ -261,10 +278,12 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
     print(f"| serial replay | {t_serial:.1f} (CPU {cpu_serial:.1f}) | 1.00 | {before} |")
     print(f"| --workers {workers} | {t_split:.1f} | {t_serial / t_split:.2f}x faster "
           f"(target >= 1.8x) | {mid} |")
-    print(f"| of which outside the workers (latch pass, merge, close, file merges) | "
+    print(f"| of which outside the workers (latch pass, the last merge, close, file merges) | "
           f"{r.serial_s:.1f} | serial fraction {serial_frac:.1%} | {after} |")
-    print("| of which: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.phases_s.items())
-          + " | | | |")
+    print("| of which: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.phases_s.items()
+                                     if k != MERGES)
+          + f" (workers started by {r.start_method}); the parent merged the segments' results "
+          f"in {r.phases_s.get(MERGES, 0.0):.1f} s in all | | | |")
     print("\n| segment | wall s | CPU s | lead-in | lead-out | redone | worker | "
           "worker peak RSS MB |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
@@ -318,14 +337,19 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     outs = [s.out_wall_s for s in segs if s.index < len(segs) - 1]
     lead_in_s = sum(ins) / max(len(ins), 1)
     lead_out_s = sum(outs) / max(len(outs), 1)
+    from corrmeas.parallel import TAIL
+
     start = phases.get(LATCH, 0.0)  # (taken as the workers' start: it is at least that)
-    rest = max(serial_s - start, 0.0) / duration_s  # close, file merges: per s of run
+    # the last segment's merge after the workers are done: in proportion to its length
+    tail = phases.get(TAIL, 0.0) / (duration_s / len(segs))
+    # close, file merges: per s of run
+    rest = max(serial_s - start - phases.get(TAIL, 0.0), 0.0) / duration_s
     print(f"\nprojection by run length: owned work {own:.4f} s per s of run (the serial "
           f"replay measured {t_serial / duration_s:.4f} at its moment), lead-in "
           f"{lead_in_s:.2f} s and lead-out {lead_out_s:.2f} s per segment, latch pass "
           f"{latch * 1e3:.2f} ms per s of run in one process, shared with the workers' "
           f"start ({start:.2f} s), the close and file merges {rest * 1e3:.2f} ms per s "
-          "of run")
+          f"of run, the last segment's merge {tail * 1e3:.2f} ms per s of it")
     print("| run | workers | segments | leads' share | projected speed-up |\n"
           "| --- | ---: | --- | ---: | ---: |")
     for minutes in (duration_s / 60.0, 60.0, 240.0):
@@ -335,7 +359,7 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
             rounds = round(t_run / seg / n)
             one = seg * own + lead_in_s + lead_out_s
             lat = max(start, latch * t_run / (n + 1))
-            speed = own * t_run / (lat + rest * t_run + rounds * one)
+            speed = own * t_run / (lat + rest * t_run + rounds * one + tail * seg)
             print(f"| {minutes:.0f} min | {n} | {rounds * n} x {seg:.0f} s | "
                   f"{(lead_in_s + lead_out_s) / one:.1%} | {speed:.2f}x |")
 
@@ -351,7 +375,10 @@ def main() -> None:
                     help="only the one-run case: a --minutes run serially vs --workers N")
     ap.add_argument("--minutes", type=float, default=10.0, help="the one run's length (10)")
     ap.add_argument("--segment-s", type=float, default=None,
-                    help="segment length (default: replay's, at most 240 s)")
+                    help="segment length (default: replay's, at most 900 s)")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="one run: alternate the serial replay and --workers N this many "
+                    "times and print each pair's ratio (1)")
     ap.add_argument("--no-rrd", action="store_true",
                     help="one run: the report only (no Rerun recording either way)")
     ap.add_argument("--batch-minutes", type=float, default=None, metavar="MIN",
@@ -365,7 +392,8 @@ def main() -> None:
     if args.one_run:
         with tempfile.TemporaryDirectory(prefix="corrmeas-scale-") as tmp:
             run = args.run[0] if args.run else bench_run(Path(tmp), args.minutes)
-            one_run(run, Path(tmp) / "one", args.workers, args.segment_s, args.no_rrd)
+            one_run(run, Path(tmp) / "one", args.workers, args.segment_s, args.no_rrd,
+                    args.rounds)
         return
     with tempfile.TemporaryDirectory(prefix="corrmeas-scale-") as tmp:
         folder = Path(tmp)

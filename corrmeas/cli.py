@@ -378,6 +378,7 @@ def _progress(args: argparse.Namespace, total_s: float | None) -> Any:
         return None
     from tqdm import tqdm
 
+    tqdm.monitor_interval = 0  # no monitor thread: --workers forks from a lone main thread
     return tqdm(total=round(total_s, 1) if total_s else None, unit="s", desc="replay",
                 bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s {postfix}")
 
@@ -472,7 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes (1): an MCAP run cut into time segments, each "
                    "processed in its own process and merged; the same results (docs/scale.md)")
     r.add_argument("--segment-s", type=positive_float("--segment-s"), default=None, metavar="S",
-                   help="with --workers: segment length, s of run (default: at most 240, "
+                   help="with --workers: segment length, s of run (default: at most 900, "
                    "a multiple of the workers' count of segments)")
     r.set_defaults(func=_cmd_replay)
 

@@ -174,7 +174,7 @@ def replay(
         copy first); ``sinks``, ``keep_profiles`` and a live viewer need ``workers=1``.
     segment_s : float, optional
         Segment length with ``workers`` > 1, s of run (default: at most
-        :data:`corrmeas.parallel.SEGMENT_S`, 240 s, so that the segments are a multiple of
+        :data:`corrmeas.parallel.SEGMENT_S`, 900 s, so that the segments are a multiple of
         ``workers``).
     settings : PipelineSettings, optional
         The processing settings (default: ``PipelineSettings()``, docs/processing.md).

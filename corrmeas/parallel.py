@@ -51,11 +51,18 @@ from corrmeas.session import Outputs, Session
 from corrmeas.sinks.profile import ProfileWriter
 from corrmeas.sinks.rerun_sink import RerunSink, RerunTarget
 
-#: longest default segment, s of run: a few minutes, so a worker holds a few minutes'
-#: owned results whatever the run's length (its replay's memory is flat in the length
-#: anyway), and the leads (about 500 m at the defaults, 23 s at 80 km/h) are a tenth of
-#: what it processes
-SEGMENT_S = 240.0
+#: longest default segment, s of run: a quarter of an hour, so that the leads (about
+#: 500 m at the defaults, 23 s at 80 km/h, ~1.1 s of a worker's time) are ~3 % of what it
+#: processes, while the progress display advances every few tens of seconds and a segment
+#: done again (a gap in its lead-in) costs little. A worker's memory does not grow with
+#: its segment's length: it hands on what it owns in pieces (:data:`PIECE_S`)
+SEGMENT_S = 900.0
+#: a worker hands on what its segment owns every this many seconds of run (a piece, in a
+#: file beside the outputs that the parent merges in order, then deletes): its memory is
+#: that of one replay and of one piece, not of its segment's results
+PIECE_S = 60.0
+#: the phase of :attr:`SplitResult.phases_s` after the last worker's end: its merge
+TAIL = "after the last worker (its merge)"
 _BIG = 1 << 62
 
 
@@ -91,6 +98,38 @@ class SegmentResult:
     cpu_s: float = 0.0
     pid: int = 0  # the worker process, and its peak resident memory so far (VmHWM), MB
     peak_rss_mb: float = 0.0
+    ended_at: float = 0.0  # when the worker was done (``time.time()``)
+    #: the files of the pieces handed on before the rest (:class:`Piece`), in order
+    pieces: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Piece:
+    """What a segment owns and grows with its length, handed on in order every
+    :data:`PIECE_S` of run: the lists of :class:`SegmentResult` of the same names (the
+    wheel's revolutions since the last piece)."""
+
+    findings: list[tuple[int, Finding]]
+    sleeper_passing: list[tuple[int, Finding]]
+    bands: list[tuple[int, BandTrace]]
+    sections: list[tuple[int, SectionSpectrum]]
+    wheel: dict[int, list[tuple[Any, int, int]]]
+
+
+def _hand_on(res: SegmentResult, pipe: Pipeline, where: Path) -> None:
+    """Write what ``res`` holds of the growing lists to the next piece's file, and empty
+    them (and the wheel stage's revolutions counted so far)."""
+    import pickle
+
+    piece = Piece(res.findings, res.sleeper_passing, res.bands, res.sections,
+                  {ch: sep.counted for ch, sep in pipe.separators.items() if sep.counted})
+    name = where / f"piece-{res.index:05d}-{len(res.pieces):05d}.pkl"
+    with open(name, "wb") as f:
+        pickle.dump(piece, f, protocol=pickle.HIGHEST_PROTOCOL)
+    res.pieces.append(str(name))
+    res.findings, res.sleeper_passing, res.bands, res.sections = [], [], [], []
+    for sep in pipe.separators.values():
+        sep.counted = []
 
 
 def _slice_grid(g: DistanceGrid, a: int, b: int) -> DistanceGrid:
@@ -266,8 +305,11 @@ def _held(pipe: Pipeline) -> int:
 
 def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | None,
                     seg: Segment, name: str, profile: Path | None, rrd: Path | None,
-                    batch_frames: int) -> SegmentResult:
-    """Process one segment of a run (in a worker process); see the module docstring."""
+                    batch_frames: int, pieces: Path | None = None,
+                    piece_s: float = PIECE_S) -> SegmentResult:
+    """Process one segment of a run (in a worker process); see the module docstring.
+    With ``pieces`` (a folder), what it owns is handed on there every ``piece_s`` of run
+    (:class:`Piece`)."""
     t0, c0 = time.perf_counter(), time.process_time()
     res = SegmentResult(seg.index)
     pipe = Pipeline(cfg, settings)
@@ -294,7 +336,14 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     sinks = _sinks(cfg, pipe, name, profile, rrd)
     started = seg.own_from is None
     decoded = 0  # frames decoded from the segment's own start, less the lead-in's held ones
+    next_piece: int | None = None  # frame time at which the next piece is handed on
     for batch in mcap_window(path, seg.read_from_ns, seg.read_to_ns, batch_frames):
+        if pieces is not None and started and batch.size:
+            last = int(batch["timestamp_ns"][-1])
+            if next_piece is not None and last >= next_piece:
+                _hand_on(res, pipe, pieces)
+            if next_piece is None or last >= next_piece:
+                next_piece = last + round(piece_s * 1e9)
         for where, part in _cut(batch, seg):
             if where == "own" and not started:
                 started = True
@@ -330,6 +379,7 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
             res.profile_points = s.points
     end = time.perf_counter()
     res.wall_s, res.cpu_s = end - t0, time.process_time() - c0
+    res.ended_at = time.time()
     res.pid, res.peak_rss_mb = os.getpid(), peak_rss_mb()
     res.out_wall_s = end - res.out_wall_s if res.out_wall_s else 0.0
     return res
@@ -348,8 +398,30 @@ def _collect(pipe: Pipeline, seg: Segment, owner: _Owner, res: SegmentResult) ->
     res.agreement = {r: (p.sums, p.cross, p.blocks) for r, p in owner.agreement._pairs.items()}
 
 
+def _merge_lists(session: Session, r: SegmentResult | Piece) -> None:
+    """Add a segment's (or a piece's) growing lists to the parent's session, in order."""
+    session.findings += r.findings
+    if session.rerun is not None:
+        session.rerun._keep_spectrogram(r.sections)
+    session.sleeper_passing += r.sleeper_passing
+    for ch, trace in r.bands:
+        session._keep_flagged(ch, session._acceptance[ch].push(trace))
+    pipe = session.pipeline
+    for ch, revs in r.wheel.items():
+        for c, first, last in revs:  # in the run's order: the sums of the serial replay
+            pipe.separators[ch].add_revolution(c, first, last)
+
+
 def merge_into(session: Session, r: SegmentResult) -> None:
-    """Add one segment's owned results to the parent's session (segments in order)."""
+    """Add one segment's owned results to the parent's session (segments in order): its
+    pieces first (each file deleted once merged), then the rest."""
+    import pickle
+
+    for name in r.pieces:
+        with open(name, "rb") as f:
+            _merge_lists(session, pickle.load(f))
+        os.unlink(name)
+    r.pieces = []
     for ch, n in r.points.items():
         st = session._stats[ch]
         st.points += n
@@ -369,12 +441,7 @@ def merge_into(session: Session, r: SegmentResult) -> None:
         p.sums += sums
         p.cross += cross
         p.blocks += blocks
-    session.findings += r.findings
-    if session.rerun is not None:
-        session.rerun._keep_spectrogram(r.sections)
-    session.sleeper_passing += r.sleeper_passing
-    for ch, trace in r.bands:
-        session._keep_flagged(ch, session._acceptance[ch].push(trace))
+    _merge_lists(session, r)
     pipe = session.pipeline
     for ev in r.events:
         pipe.log.add(ev)
@@ -386,9 +453,6 @@ def merge_into(session: Session, r: SegmentResult) -> None:
     for ch, (n_in, n_un) in r.samples.items():
         pipe.chains[ch].samples_in += n_in
         pipe.chains[ch].samples_unplaced += n_un
-    for ch, revs in r.wheel.items():
-        for c, first, last in revs:  # in the run's order: the sums of the serial replay
-            pipe.separators[ch].add_revolution(c, first, last)
 
 
 def rerun_binary() -> str:
@@ -435,12 +499,21 @@ def _part(parts: Path, kind: str, seg: Segment, wanted: bool) -> Path | None:
 
 
 def _context() -> Any:
-    """The worker processes' start method: ``forkserver`` (a clean server process that has
-    imported the chain once, each worker forked from it). Forking this process instead
-    would copy the threads' locks of what it runs (the Rerun recording's writer), and
-    ``spawn`` would import the chain again in every worker."""
+    """The worker processes' start method.
+
+    ``fork`` where this process runs no thread but its main one (Linux): the pool's
+    processes are all forked at its first submit (:func:`start_workers`), before the
+    pool's manager thread and before this process starts anything else (the Rerun
+    writer's threads, a progress bar), and they have the chain imported from the start
+    (~20 ms each, against 1–1.5 s for a server process to import it). Otherwise
+    ``forkserver`` (a clean server process that imports the chain once, each worker forked
+    from it): forking a process that runs other threads would copy their locks in
+    whatever state they are, and ``spawn`` would import the chain again in every worker."""
     import multiprocessing
 
+    if (sys.platform.startswith("linux") and threading.active_count() == 1
+            and "fork" in multiprocessing.get_all_start_methods()):
+        return multiprocessing.get_context("fork")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["corrmeas.parallel"])
     return ctx
@@ -450,10 +523,17 @@ def _ready() -> None:
     """A first task for each worker: the pool's processes start as soon as it is made."""
 
 
-def start_workers(pool: ProcessPoolExecutor, workers: int) -> threading.Thread:
-    """Start the pool's processes in a thread (a no-op task each): ``submit`` starts a
-    process and waits for the forkserver, which imports the chain first (a second or
-    more), so this process reads the run meanwhile."""
+def start_workers(pool: ProcessPoolExecutor, workers: int,
+                  method: str = "forkserver") -> threading.Thread | None:
+    """Start the pool's processes (a no-op task each). Forked from this process
+    (``method`` "fork") they start here and now, all at the first submit, before any
+    thread does (None is returned). From a forkserver, in a thread: ``submit`` starts a
+    process and waits for the server, which imports the chain first (a second or more),
+    so this process reads the run meanwhile."""
+    if method == "fork":
+        for _ in range(workers):
+            pool.submit(_ready)
+        return None
     th = threading.Thread(target=lambda: [pool.submit(_ready) for _ in range(workers)],
                           name="corrmeas-workers-start", daemon=True)
     th.start()
@@ -500,8 +580,8 @@ def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
                  workers: int, name: str, parts: Path, profile: bool, rrd: bool,
                  batch_frames: int) -> Any:
     """Process the segments on the pool's ``workers`` processes; yield their results in
-    order. At most ``workers + 1`` segments are in flight (memory: that many segments'
-    results)."""
+    order. At most ``workers + 1`` segments are in flight (on disk: their pieces; in
+    memory: what each holds at its end)."""
     pending: deque[Future[SegmentResult]] = deque()
     todo = iter(segs)
 
@@ -511,7 +591,7 @@ def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
             pending.append(pool.submit(
                 process_segment, path, cfg, settings, seg, name,
                 _part(parts, "profile", seg, profile), _part(parts, "rerun", seg, rrd),
-                batch_frames))
+                batch_frames, parts, PIECE_S))
 
     for _ in range(workers + 1):
         submit()
@@ -523,9 +603,12 @@ def run_segments(pool: ProcessPoolExecutor, path: Path, cfg: RunConfig,
             # the lead-in held a gap: fewer valid revolutions than the wheel stage's
             # window before the segment; read further back, in this process's turn
             seg = longer_lead(seg, lat, r.short_of)
+            for piece in r.pieces:  # (the try's pieces: done again, and written again)
+                os.unlink(piece)
             r = pool.submit(process_segment, path, cfg, settings, seg, name,
                             _part(parts, "profile", seg, profile),
-                            _part(parts, "rerun", seg, rrd), batch_frames).result()
+                            _part(parts, "rerun", seg, rrd), batch_frames, parts,
+                            PIECE_S).result()
             tries += 1
         r.retries = tries
         submit()
@@ -556,9 +639,12 @@ class SplitResult:
     report: dict[str, Any]
     profile_points: int
     segments: list[SegmentResult]
-    serial_s: float  # wall time outside the workers' processing (plan, merge, close)
-    phases_s: dict[str, float]  # of which: the latch pass, the close, the files' merges
+    #: wall time outside the workers' processing (plan, the merge after the last worker,
+    #: close)
+    serial_s: float
+    phases_s: dict[str, float]  # the latch pass, the merges, the close, the files' merges
     damage: str | None = None  # where the run is damaged (processed up to there)
+    start_method: str = ""  # how the worker processes were started (fork, forkserver)
 
 
 def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
@@ -587,8 +673,9 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
     results: list[SegmentResult] = []
     phases: dict[str, float] = {}
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
-            starting = start_workers(pool, workers)  # while the run is read
+        ctx = _context()
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            starting = start_workers(pool, workers, ctx.get_start_method())
             path, damage = Path(rec.path), None
             if rec.kind != "mcap" or rec.duration_s is None:  # no chunk index to seek by
                 path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
@@ -599,7 +686,8 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
             except DamagedChunkError:  # read once up to the damage, as the serial replay
                 path, damage = copy_to_mcap(rec, cfg, parts / "run.mcap")
                 lat = parallel_latches(pool, path, cfg, workers, starting)
-            starting.join()
+            if starting is not None:
+                starting.join()
             duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
             segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
                                  else balanced(duration, SEGMENT_S, workers))
@@ -607,6 +695,7 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
             session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
                               start_time_ns=rec.start_time_ns, settings=settings)
             t_run = time.perf_counter()
+            merging, ended = 0.0, 0.0
             joiners: dict[int, Joiner] = {}
             spans = segment_spans(segs, lat)
             if on_segment is not None:
@@ -614,13 +703,18 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
             for r in run_segments(pool, path, cfg, settings, segs, lat, workers,
                                   Path(rec.path).stem, parts, outputs.profile is not None,
                                   outputs.rerun is not None, batch_frames):
+                t_merge = time.perf_counter()
                 merge_into(session, r)
                 for ch, st in r.analysis.items():
                     joiners.setdefault(ch, Joiner()).add(st)
+                merging += time.perf_counter() - t_merge
+                ended = max(ended, r.ended_at)
                 results.append(_timings(r))  # the rest is merged: memory stays the session's
                 if on_segment is not None:
                     on_segment(len(results), len(segs), sum(spans[: len(results)]))
             busy = time.perf_counter() - t_run
+            phases["merges (beside the workers, and after the last)"] = merging
+            phases[TAIL] = min(max(0.0, time.time() - ended), busy)
         t_close = time.perf_counter()
         session.pipeline.joined_states = {ch: j.state() for ch, j in joiners.items()}
         summary = session.close(damage=damage)
@@ -639,7 +733,8 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
         shutil.rmtree(parts, ignore_errors=True)
     return SplitResult(summary, list(session.findings), list(session.seen_by),
                        list(session.grinding), report, points, results,
-                       time.perf_counter() - t0 - busy, phases, damage)
+                       time.perf_counter() - t0 - busy + phases[TAIL], phases, damage,
+                       ctx.get_start_method())
 
 
 def segment_spans(segs: list[Segment], lat: Latches) -> list[float]:

@@ -118,9 +118,62 @@ def test_the_latch_pass_in_parts_equals_one_pass(run: Path) -> None:
         assert np.array_equal(getattr(one, name), getattr(parts, name)), name
 
 
+def _start_by(monkeypatch: pytest.MonkeyPatch, method: str) -> None:
+    """The worker processes started by ``method`` whatever this process runs (the tests
+    take both ways: :func:`corrmeas.parallel._context` picks one by the threads)."""
+    import multiprocessing
+
+    import corrmeas.parallel
+
+    def context() -> object:
+        ctx = multiprocessing.get_context(method)
+        if method == "forkserver":
+            ctx.set_forkserver_preload(["corrmeas.parallel"])
+        return ctx
+
+    monkeypatch.setattr(corrmeas.parallel, "_context", context)
+
+
+def test_the_workers_are_forked_unless_a_thread_runs() -> None:
+    """A process that runs only its main thread (``corrmeas replay``, the tqdm bar without
+    its monitor thread) forks its workers; one that runs another thread starts them from a
+    forkserver."""
+    import pty
+    import subprocess
+    import sys
+    import threading
+
+    from corrmeas.parallel import _context
+
+    code = ("import corrmeas.cli as c, argparse, threading; "
+            "bar = c._progress(argparse.Namespace(no_progress=False), 10.0); "
+            "from corrmeas.parallel import _context; "
+            "print(threading.active_count(), _context().get_start_method())")
+    term, child = pty.openpty()  # the bar's terminal
+    try:
+        subprocess.run([sys.executable, "-c", code], stdout=child, stderr=subprocess.DEVNULL,
+                       timeout=120, check=True)
+        out = os.read(term, 4096).decode()
+    finally:
+        os.close(child)
+        os.close(term)
+    assert out.split()[-2:] == ["1", "fork"], out
+    stop = threading.Event()
+    th = threading.Thread(target=stop.wait, daemon=True)
+    th.start()
+    try:
+        assert _context().get_start_method() == "forkserver"
+    finally:
+        stop.set()
+        th.join()
+
+
 def test_two_workers_give_the_serial_result(run: Path, serial: dict[str, object],
-                                            tmp_path: Path) -> None:
-    """``corrmeas replay RUN --workers 2`` against the serial replay, every output."""
+                                            tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """``corrmeas replay RUN --workers 2`` against the serial replay, every output (the
+    workers forked from the replaying process)."""
+    _start_by(monkeypatch, "fork")
 
     sdir = serial["dir"]
     assert isinstance(sdir, Path)
@@ -169,7 +222,8 @@ def test_three_workers_give_the_serial_result(run: Path, tmp_path: Path,
     the serial replay with the same settings: the lead-in follows the settings. And a
     lead-in too short for the wheel stage's window (here made 60 m short, as a gap in it
     would: no revolution is averaged in a gap) is found by the worker and the segment
-    done again from further back."""
+    done again from further back. The workers started from a forkserver."""
+    _start_by(monkeypatch, "forkserver")
     import corrmeas.parallel
     import corrmeas.segments
 
@@ -188,9 +242,20 @@ def test_three_workers_give_the_serial_result(run: Path, tmp_path: Path,
         return longer(seg, lat, short)
 
     monkeypatch.setattr(corrmeas.parallel, "longer_lead", spy)
+    # what the workers own handed on in pieces of 1 s of run (batches of 2048 frames, about
+    # 0.5 s): merged in order all the same
+    monkeypatch.setattr(corrmeas.parallel, "PIECE_S", 1.0)
+    merged: list[str] = []
+    merge_lists = corrmeas.parallel._merge_lists
+
+    def count(session, r):  # type: ignore[no-untyped-def]
+        merged.append(type(r).__name__)
+        merge_lists(session, r)
+
+    monkeypatch.setattr(corrmeas.parallel, "_merge_lists", count)
     progress: list[tuple[int, int, float]] = []
     b = replay(run, settings=s, workers=3, segment_s=SEGMENT_S, profile=tmp_path / "b.parquet",
-               on_segment=lambda *a: progress.append(a))
+               on_segment=lambda *a: progress.append(a), batch_frames=2048)
     # the progress display's calls: once cut, then each segment merged, up to the run's end
     assert [(d, n) for d, n, _ in progress] == [(k, 5) for k in range(6)]
     seconds = [r for _, _, r in progress]
@@ -200,6 +265,9 @@ def test_three_workers_give_the_serial_result(run: Path, tmp_path: Path,
     assert seconds[-1] == pytest.approx((lat.time_ns[-1] - lat.time_ns[0]) / 1e9, abs=1e-6)
     assert retried
     assert all(0 < n <= 24 for n in retried)
+    assert merged.count("SegmentResult") == 5
+    assert merged.count("Piece") >= 20  # (about 7 in each 8-s segment's own seconds)
+    assert not list(tmp_path.glob("*/piece-*"))  # deleted once merged
     assert_same_findings(a, b)
     assert a.summary.irregularities == b.summary.irregularities
     assert [(g.rail, g.start_m, g.end_m) for g in a.grinding] == \
