@@ -3,6 +3,7 @@
 
     python3 scripts/lock.py check      # exit 0 if the lock matches pyproject.toml, else 1
     python3 scripts/lock.py refresh    # re-resolve: newest versions pyproject.toml allows
+    python3 scripts/lock.py refresh --keep  # resolve what changed, keep the others' versions
 
 ``requirements/lock.txt`` holds the runtime dependencies, the ``test`` extra and the build
 system's requirements (``pip install --no-build-isolation -e .`` builds with the locked
@@ -82,8 +83,11 @@ def check() -> int:
     return 0
 
 
-def refresh() -> int:
-    """Compile each lock file anew with uv (installed into a temporary venv)."""
+def refresh(keep: bool = False) -> int:
+    """Compile each lock file anew with uv (installed into a temporary venv); ``keep``:
+    the versions the lock holds stay where pyproject.toml still allows them (uv's
+    preference for an existing output file), only what is new or no longer allowed is
+    resolved."""
     rp = _requires_python()
     with tempfile.TemporaryDirectory(prefix="corrmeas-lock-") as tmp:
         venv = Path(tmp) / "uv"
@@ -95,11 +99,16 @@ def refresh() -> int:
         for name, lines in inputs().items():
             src = Path(tmp) / f"{name.removesuffix('.txt')}.in"
             src.write_text("\n".join(lines) + "\n")
-            out = subprocess.run(
+            old = REPO / "requirements" / name
+            dst = Path(tmp) / name
+            if keep and old.exists():
+                dst.write_text(old.read_text())
+            subprocess.run(
                 [uv, "pip", "compile", src.name, "--universal", "--generate-hashes",
                  "--python-version", PYTHON_VERSION, "--no-header", "--quiet",
-                 "--upgrade"],
-                check=True, capture_output=True, text=True, cwd=tmp).stdout
+                 "-o", dst.name, *(() if keep else ("--upgrade",))],
+                check=True, capture_output=True, text=True, cwd=tmp)
+            out = dst.read_text()
             header = (f"{MARK}{digest(lines, rp)}\n"
                       f"# {LOCKS[name]}: exact versions with hashes, compiled by "
                       f"{UV_SPEC.replace('==', ' ')} (`{REFRESH}`).\n"
@@ -113,9 +122,9 @@ def refresh() -> int:
 def main(argv: list[str]) -> int:
     if argv == ["check"]:
         return check()
-    if argv == ["refresh"]:
-        return refresh()
-    print("usage: python3 scripts/lock.py check|refresh", file=sys.stderr)
+    if argv in (["refresh"], ["refresh", "--keep"]):
+        return refresh(keep=argv[1:] == ["--keep"])
+    print("usage: python3 scripts/lock.py check|refresh [--keep]", file=sys.stderr)
     return 2
 
 

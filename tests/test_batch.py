@@ -97,7 +97,7 @@ def test_batch_writes_each_run_and_the_fleet_table(runs, first_pass):
 
 
 def test_table_reads_in_pandas_as_it_is(first_pass):
-    pd = pytest.importorskip("pandas")  # not a dependency; where it is installed
+    import pandas as pd  # (the test extra's: not a dependency of corrmeas)
     out, _, _ = first_pass
     df = pd.read_parquet(out / "findings")
     assert set(df["run_id"]) == {*GOOD, "cut"}
@@ -106,11 +106,20 @@ def test_table_reads_in_pandas_as_it_is(first_pass):
 
 
 def test_table_reads_in_duckdb_as_it_is(first_pass):
-    duckdb = pytest.importorskip("duckdb")  # not a dependency; where it is installed
+    import duckdb  # (the test extra's: not a dependency of corrmeas)
+
     out, _, _ = first_pass
     n = duckdb.sql(f"SELECT count(*) FROM read_parquet('{out}/findings/*/*/*.parquet', "
-                   "hive_partitioning = true) WHERE row_type = 'run'").fetchone()
-    assert n == (5,)
+                   "hive_partitioning = true) WHERE row_type = 'run'").fetchall()
+    assert n == [(5,)]
+    # the example queries of docs/scale.md, on this table
+    doc = (Path(__file__).parent.parent / "docs" / "scale.md").read_text()
+    sql = doc.split("```sql\n", 1)[1].split("```", 1)[0].replace("fleet/", f"{out}/")
+    worst, km = (duckdb.sql(q).fetchall() for q in sql.split(";") if q.strip(" \n-DuckDB"))
+    assert "multirun" in {row[0] for row in worst}  # (vehicle, month, rail, patches, µm)
+    assert all(row[3] >= 1 and row[4] > 0 for row in worst)
+    by_vehicle = {row[0]: row[1] for row in km}  # (vehicle, km, odometer gaps)
+    assert by_vehicle["multirun"] > 0.2  # km: four short runs
 
 
 def test_table_reads_as_a_pyarrow_dataset_by_month(first_pass):
