@@ -107,11 +107,24 @@ class _CountingBus:
             self.lag.value = late
 
 
+def _die_with_parent() -> None:
+    """SIGTERM this process when the benchmark's process ends (killed: else the sender
+    would go on loading the machine); Linux's prctl(PR_SET_PDEATHSIG), nothing elsewhere."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _sender(text: str, port: int, t0: float, sent: Any, lag: Any) -> None:
     """The sender process: the simulated run, paced from ``t0`` (``time.monotonic``, one
     clock for every process on Linux) whatever the first block's computation costs."""
     from firmware_sim.run import send
 
+    _die_with_parent()
     sc = parse_scenario(text, where="live benchmark")
     bus = _bus(port)
     first = [True]

@@ -86,7 +86,8 @@ class SegmentResult:
     frames_in: int = 0
     frames_decoded: int = 0
     samples: dict[int, tuple[int, int]] = field(default_factory=dict)
-    wheel: dict[int, list[tuple[Any, int, int]]] = field(default_factory=dict)
+    #: the wheel stage's sums over the revolutions it owns (WheelSeparator.sums)
+    wheel: dict[int, tuple[Any, Any, int, int | None, int | None]] = field(default_factory=dict)
     analysis: dict[int, AnalysisState] = field(default_factory=dict)
     profile_points: int = 0
     wall_s: float = 0.0
@@ -106,30 +107,25 @@ class SegmentResult:
 @dataclass
 class Piece:
     """What a segment owns and grows with its length, handed on in order every
-    :data:`PIECE_S` of run: the lists of :class:`SegmentResult` of the same names (the
-    wheel's revolutions since the last piece)."""
+    :data:`PIECE_S` of run: the lists of :class:`SegmentResult` of the same names."""
 
     findings: list[tuple[int, Finding]]
     sleeper_passing: list[tuple[int, Finding]]
     bands: list[tuple[int, BandTrace]]
     sections: list[tuple[int, SectionSpectrum]]
-    wheel: dict[int, list[tuple[Any, int, int]]]
 
 
 def _hand_on(res: SegmentResult, pipe: Pipeline, where: Path) -> None:
     """Write what ``res`` holds of the growing lists to the next piece's file, and empty
-    them (and the wheel stage's revolutions counted so far)."""
+    them."""
     import pickle
 
-    piece = Piece(res.findings, res.sleeper_passing, res.bands, res.sections,
-                  {ch: sep.counted for ch, sep in pipe.separators.items() if sep.counted})
+    piece = Piece(res.findings, res.sleeper_passing, res.bands, res.sections)
     name = where / f"piece-{res.index:05d}-{len(res.pieces):05d}.pkl"
     with open(name, "wb") as f:
         pickle.dump(piece, f, protocol=pickle.HIGHEST_PROTOCOL)
     res.pieces.append(str(name))
     res.findings, res.sleeper_passing, res.bands, res.sections = [], [], [], []
-    for sep in pipe.separators.values():
-        sep.counted = []
 
 
 def _slice_grid(g: DistanceGrid, a: int, b: int) -> DistanceGrid:
@@ -371,7 +367,7 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     _collect(pipe, seg, owner, res)
     w = pipe.settings.wheels
     if seg.own_from is not None and w.enabled and any(
-            sep.stats.count or sep.counted for sep in pipe.separators.values()):
+            sep.stats.count for sep in pipe.separators.values()):
         res.short_of = max(0, max(w.revolutions + 2 * w.update_every - sep.settled_revolutions
                                   for sep in pipe.separators.values()))
     for s in sinks:
@@ -394,7 +390,7 @@ def _collect(pipe: Pipeline, seg: Segment, owner: _Owner, res: SegmentResult) ->
     res.gps_track = [g for g in pipe.gps_track
                      if owner.path_owned(float(distance_at(g[0], c0, sign)))]
     res.samples = {ch: (c.samples_in, c.samples_unplaced) for ch, c in pipe.chains.items()}
-    res.wheel = {ch: s.counted for ch, s in pipe.separators.items()}
+    res.wheel = {ch: s.sums() for ch, s in pipe.separators.items()}
     res.agreement = {r: (p.sums, p.cross, p.blocks) for r, p in owner.agreement._pairs.items()}
 
 
@@ -406,10 +402,6 @@ def _merge_lists(session: Session, r: SegmentResult | Piece) -> None:
     session.sleeper_passing += r.sleeper_passing
     for ch, trace in r.bands:
         session._keep_flagged(ch, session._acceptance[ch].push(trace))
-    pipe = session.pipeline
-    for ch, revs in r.wheel.items():
-        for c, first, last in revs:  # in the run's order: the sums of the serial replay
-            pipe.separators[ch].add_revolution(c, first, last)
 
 
 def merge_into(session: Session, r: SegmentResult) -> None:
@@ -453,6 +445,8 @@ def merge_into(session: Session, r: SegmentResult) -> None:
     for ch, (n_in, n_un) in r.samples.items():
         pipe.chains[ch].samples_in += n_in
         pipe.chains[ch].samples_unplaced += n_un
+    for ch, sums in r.wheel.items():  # in the run's order
+        pipe.separators[ch].add_sums(*sums)
 
 
 def rerun_binary() -> str:

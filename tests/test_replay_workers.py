@@ -197,6 +197,14 @@ def test_two_workers_give_the_serial_result(run: Path, serial: dict[str, object]
     assert ra["grinding"] == rb["grinding"]
     assert ra["sleeper_passing"] == rb["sleeper_passing"]
     assert len(ra["wheels"]) == len(rb["wheels"]) == 2
+    for wa, wb in zip(ra["wheels"], rb["wheels"], strict=True):  # the segments' sums added
+        assert wa["revolutions"] == wb["revolutions"] > 100
+        assert wa["orders"] == wb["orders"]
+        for ta, tb in zip(wa["tread_roughness"], wb["tread_roughness"], strict=True):
+            for key in ("level_db", "floor_db"):
+                assert (ta[key] is None) == (tb[key] is None)
+                if ta[key] is not None:
+                    assert abs(ta[key] - tb[key]) < 1e-9, key
     assert_same_profiles(sdir / "profile.parquet", tmp_path / "profile.parquet")
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no parts left
 

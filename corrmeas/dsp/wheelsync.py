@@ -306,11 +306,9 @@ class WheelSeparator:
         self._rev_ok = False
         self._update_block: int | None = None  # the block of revolutions last updated in
         #: grid indices [from, to) whose revolutions count in :meth:`estimate` (a segment
-        #: of a run processed apart counts only its own; the history takes every one)
+        #: of a run processed apart counts only its own, whose sums are added to the
+        #: run's: :meth:`add_sums`; the history takes every one)
         self.count_range: tuple[int, int] | None = None
-        #: with a count range, its revolutions' coefficients, first and last grid index
-        #: (to be added to the run's sums in order: :meth:`add_revolution`)
-        self.counted: list[tuple[C128, int, int]] = []
         #: valid revolutions begun at or after :attr:`settle_from` (where the geometry is
         #: the run's) and ended before grid index :attr:`settle_mark` (with a mark): a
         #: stretch processed apart has the run's own history and estimate from there on if
@@ -383,8 +381,6 @@ class WheelSeparator:
             if (self.settle_mark is not None and self._rev_next <= self.settle_mark
                     and a >= self.settle_from):
                 self.settled_revolutions += 1
-            if self.count_range is not None and self.count_range[0] <= a < self.count_range[1]:
-                self.counted.append((c, a, self._rev_next - 1))
             if self.count_range is None or self.count_range[0] <= a < self.count_range[1]:
                 st.total += c
                 st.total_sq += np.abs(c) ** 2
@@ -473,14 +469,24 @@ class WheelSeparator:
             self._release()
         return self._ready()
 
-    def add_revolution(self, c: C128, first: int, last: int) -> None:
-        """Count a revolution processed elsewhere (a stretch of the run processed apart)
-        in :meth:`estimate`, as if it had been averaged here: its coefficients and its
-        first and last grid index, in the run's order."""
+    def sums(self) -> tuple[C128, F64, int, int | None, int | None]:
+        """What :meth:`estimate` reads of the revolutions counted (those in
+        :attr:`count_range`): their coefficients' sum and squared magnitudes' sum, their
+        number, the first and last grid index."""
         st = self.stats
-        st.total += c
-        st.total_sq += np.abs(c) ** 2
-        st.count += 1
+        return st.total.copy(), st.total_sq.copy(), st.count, st.first, st.last
+
+    def add_sums(self, total: C128, total_sq: F64, count: int, first: int | None,
+                 last: int | None) -> None:
+        """Count the revolutions of a stretch of the run processed apart (its
+        :meth:`sums`, the stretches in the run's order) in :meth:`estimate`, as if they
+        had been averaged here (the sums taken in another order: equal to ~1e-16)."""
+        if not count:
+            return
+        st = self.stats
+        st.total += total
+        st.total_sq += total_sq
+        st.count += count
         st.first = first if st.first is None else st.first
         st.last = last
 
