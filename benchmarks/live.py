@@ -110,13 +110,12 @@ class _CountingBus:
 def _die_with_parent() -> None:
     """SIGTERM this process when the benchmark's process ends (killed: else the sender
     would go on loading the machine); Linux's prctl(PR_SET_PDEATHSIG), nothing elsewhere."""
+    import contextlib
     import ctypes
     import signal
 
-    try:
+    with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 def _sender(text: str, port: int, t0: float, sent: Any, lag: Any) -> None:

@@ -115,7 +115,9 @@ def test_table_reads_in_duckdb_as_it_is(first_pass):
     # the example queries of docs/scale.md, on this table
     doc = (Path(__file__).parent.parent / "docs" / "scale.md").read_text()
     sql = doc.split("```sql\n", 1)[1].split("```", 1)[0].replace("fleet/", f"{out}/")
-    worst, km = (duckdb.sql(q).fetchall() for q in sql.split(";") if q.strip(" \n-DuckDB"))
+    queries = ["\n".join(ln for ln in q.splitlines() if not ln.startswith("--")).strip()
+               for q in sql.split(";")]
+    worst, km = (duckdb.sql(q).fetchall() for q in queries if q)
     assert "multirun" in {row[0] for row in worst}  # (vehicle, month, rail, patches, µm)
     assert all(row[3] >= 1 and row[4] > 0 for row in worst)
     by_vehicle = {row[0]: row[1] for row in km}  # (vehicle, km, odometer gaps)
