@@ -293,36 +293,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
     cfg = load_config(args.vehicle) if args.vehicle else None
     if cfg is None and args.command == "live":
         raise ConfigError("live ingest needs the vehicle/run configuration: --vehicle FILE.toml")
-    out = getattr(args, "out", None) or args.record
-    check_outputs(((out, "recording"), (getattr(args, "report", None), "--report"),
-                   (getattr(args, "profile", None), "--profile"),
-                   (getattr(args, "rrd", None), "--rrd")), args.overwrite)
-    recorder = RunWriter(out, config_toml=cfg.text if cfg else "", overwrite=True) \
-        if out else None
-    bus = _open_bus(args)
-    session = None
-    if args.command == "live":
-        assert cfg is not None
-        target = _rerun_target(args, Path("live.rrd"))
-        if target is not None:  # a shift's .rrd: no manifest kept in memory (RerunTarget)
-            target = dataclasses.replace(target, footer=False)
-        outputs = Outputs(rerun=target,
-                          report=Path(args.report) if args.report else None,
-                          profile=Path(args.profile) if args.profile else None,
-                          rerun_flush_s=LIVE_RERUN_FLUSH_S, analysis_thread=True)
-        allocator.tune()
-        session = Session(cfg, outputs, source=f"{args.interface or 'bus'}:{args.channel or ''}",
-                          start_time_ns=time.time_ns(), settings=live_settings())
-    capture = LiveCapture(bus, recorder, batch_s=LIVE_BATCH_S,
-                          bus_factory=lambda: _open_bus(args))
-    # the start-up's objects out of the collector's full passes (each walked them all:
-    # 170-520 ms with the geometry path stopped; corrmeas.gcpause)
-    gcpause.settle()
-    capture.start()
-
     # SIGTERM / Ctrl-C ask for a stop: the batch in hand is finished, what is queued is
     # still processed, the files are closed. (Raising inside Session.feed would leave a
-    # batch half decoded.) A second signal stops at once.
+    # batch half decoded.) A second signal stops at once. Installed before the set-up
+    # (its imports can take seconds): a stop asked for meanwhile stops at the first batch.
     stop_requested = threading.Event()
 
     def _stop(_signo: int, _frame: object) -> None:
@@ -334,6 +308,39 @@ def _cmd_live(args: argparse.Namespace) -> int:
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             previous[sig] = signal.signal(sig, _stop)
+    try:
+        out = getattr(args, "out", None) or args.record
+        check_outputs(((out, "recording"), (getattr(args, "report", None), "--report"),
+                       (getattr(args, "profile", None), "--profile"),
+                       (getattr(args, "rrd", None), "--rrd")), args.overwrite)
+        recorder = RunWriter(out, config_toml=cfg.text if cfg else "", overwrite=True) \
+            if out else None
+        bus = _open_bus(args)
+        session = None
+        if args.command == "live":
+            assert cfg is not None
+            target = _rerun_target(args, Path("live.rrd"))
+            if target is not None:  # a shift's .rrd: no manifest kept in memory (RerunTarget)
+                target = dataclasses.replace(target, footer=False)
+            outputs = Outputs(rerun=target,
+                              report=Path(args.report) if args.report else None,
+                              profile=Path(args.profile) if args.profile else None,
+                              rerun_flush_s=LIVE_RERUN_FLUSH_S, analysis_thread=True)
+            allocator.tune()
+            source = f"{args.interface or 'bus'}:{args.channel or ''}"
+            session = Session(cfg, outputs, source=source, start_time_ns=time.time_ns(),
+                              settings=live_settings())
+        capture = LiveCapture(bus, recorder, batch_s=LIVE_BATCH_S,
+                              bus_factory=lambda: _open_bus(args))
+        # the start-up's objects out of the collector's full passes (each walked them all:
+        # 170-520 ms with the geometry path stopped; corrmeas.gcpause)
+        gcpause.settle()
+        capture.start()
+    except BaseException:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        raise
+
     t_start = time.monotonic()
     stopping = False
     try:

@@ -97,7 +97,7 @@ def test_batch_writes_each_run_and_the_fleet_table(runs, first_pass):
 
 
 def test_table_reads_in_pandas_as_it_is(first_pass):
-    import pandas as pd  # (the test extra's: not a dependency of corrmeas)
+    pd = pytest.importorskip("pandas")  # not a dependency; where it is installed
     out, _, _ = first_pass
     df = pd.read_parquet(out / "findings")
     assert set(df["run_id"]) == {*GOOD, "cut"}
@@ -106,8 +106,7 @@ def test_table_reads_in_pandas_as_it_is(first_pass):
 
 
 def test_table_reads_in_duckdb_as_it_is(first_pass):
-    import duckdb  # (the test extra's: not a dependency of corrmeas)
-
+    duckdb = pytest.importorskip("duckdb")  # not a dependency; where it is installed
     out, _, _ = first_pass
     n = duckdb.sql(f"SELECT count(*) FROM read_parquet('{out}/findings/*/*/*.parquet', "
                    "hive_partitioning = true) WHERE row_type = 'run'").fetchall()
