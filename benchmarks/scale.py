@@ -47,8 +47,6 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 LOGS = ("tram-urban", "mainline-fast")
-LATCH = "latch pass (the workers starting)"  # the phase's name in SplitResult.phases_s
-MERGES = "merges (beside the workers, and after the last)"
 
 
 def load() -> str:
@@ -230,7 +228,7 @@ def one_run(run: Path, out: Path, workers: int, segment_s: float | None,
     speed drifts: the same serial replay's CPU time varies by 20-30 % from one minute to
     the next) and each pair's ratio is printed; the tables below are the last pair's."""
     from corrmeas.offline import configuration, replay
-    from corrmeas.parallel import peak_rss_mb, replay_split
+    from corrmeas.parallel import MERGES, peak_rss_mb, replay_split
     from corrmeas.session import Outputs
     from corrmeas.sinks.rerun_sink import RerunTarget
     from corrmeas.sources.files import open_recording
@@ -330,15 +328,13 @@ def project(segs: list[Any], t_serial: float, serial_s: float, duration_s: float
     they have started, at least the workers' start. A round of N segments takes one
     segment's time with a lead-in and a lead-out; the close and the file merges grow
     with the run (taken in proportion to it)."""
-    from corrmeas.parallel import SEGMENT_S, balanced
+    from corrmeas.parallel import LATCH, SEGMENT_S, TAIL, balanced
 
     own = sum(s.wall_s - s.lead_wall_s - s.out_wall_s for s in segs) / duration_s
     ins = [s.lead_wall_s for s in segs if s.index > 0]
     outs = [s.out_wall_s for s in segs if s.index < len(segs) - 1]
     lead_in_s = sum(ins) / max(len(ins), 1)
     lead_out_s = sum(outs) / max(len(outs), 1)
-    from corrmeas.parallel import TAIL
-
     start = phases.get(LATCH, 0.0)  # (taken as the workers' start: it is at least that)
     # the last segment's merge after the workers are done: in proportion to its length
     tail = phases.get(TAIL, 0.0) / (duration_s / len(segs))

@@ -308,6 +308,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             previous[sig] = signal.signal(sig, _stop)
+
+    def restore_signals() -> None:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     try:
         out = getattr(args, "out", None) or args.record
         check_outputs(((out, "recording"), (getattr(args, "report", None), "--report"),
@@ -337,8 +341,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         gcpause.settle()
         capture.start()
     except BaseException:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        restore_signals()
         raise
 
     t_start = time.monotonic()
@@ -368,8 +371,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
             capture.bus.shutdown()
         if recorder is not None:
             recorder.close()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        restore_signals()
     st = capture.stats
     print(f"received {st.frames_received} frames, recorded {st.frames_recorded}, "
           f"not analysed (overload) {st.dropped_frames}, bus errors {st.bus_errors}")

@@ -61,7 +61,10 @@ SEGMENT_S = 900.0
 #: file beside the outputs that the parent merges in order, then deletes): its memory is
 #: that of one replay and of one piece, not of its segment's results
 PIECE_S = 60.0
-#: the phase of :attr:`SplitResult.phases_s` after the last worker's end: its merge
+#: phases of :attr:`SplitResult.phases_s`: the latch pass (with the workers' start), the
+#: parent's merges in all, and after the last worker's end (its merge)
+LATCH = "latch pass (the workers starting)"
+MERGES = "merges (beside the workers, and after the last)"
 TAIL = "after the last worker (its merge)"
 _BIG = 1 << 62
 
@@ -115,7 +118,7 @@ class Piece:
     sections: list[tuple[int, SectionSpectrum]]
 
 
-def _hand_on(res: SegmentResult, pipe: Pipeline, where: Path) -> None:
+def _hand_on(res: SegmentResult, where: Path) -> None:
     """Write what ``res`` holds of the growing lists to the next piece's file, and empty
     them."""
     import pickle
@@ -336,9 +339,10 @@ def process_segment(path: Path, cfg: RunConfig, settings: PipelineSettings | Non
     for batch in mcap_window(path, seg.read_from_ns, seg.read_to_ns, batch_frames):
         if pieces is not None and started and batch.size:
             last = int(batch["timestamp_ns"][-1])
-            if next_piece is not None and last >= next_piece:
-                _hand_on(res, pipe, pieces)
-            if next_piece is None or last >= next_piece:
+            if next_piece is None:
+                next_piece = last + round(piece_s * 1e9)
+            elif last >= next_piece:
+                _hand_on(res, pieces)
                 next_piece = last + round(piece_s * 1e9)
         for where, part in _cut(batch, seg):
             if where == "own" and not started:
@@ -685,7 +689,7 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
             duration = float(lat.time_ns[-1] - lat.time_ns[0]) / 1e9
             segs = plan_segments(lat, cfg, settings, segment_s if segment_s is not None
                                  else balanced(duration, SEGMENT_S, workers))
-            phases["latch pass (the workers starting)"] = time.perf_counter() - t_lat
+            phases[LATCH] = time.perf_counter() - t_lat
             session = Session(cfg, parent_outputs(outputs, parts), source=str(rec.path),
                               start_time_ns=rec.start_time_ns, settings=settings)
             t_run = time.perf_counter()
@@ -707,7 +711,7 @@ def replay_split(rec: Any, cfg: RunConfig, outputs: Outputs, *, workers: int,
                 if on_segment is not None:
                     on_segment(len(results), len(segs), sum(spans[: len(results)]))
             busy = time.perf_counter() - t_run
-            phases["merges (beside the workers, and after the last)"] = merging
+            phases[MERGES] = merging
             phases[TAIL] = min(max(0.0, time.time() - ended), busy)
         t_close = time.perf_counter()
         session.pipeline.joined_states = {ch: j.state() for ch, j in joiners.items()}
